@@ -1,0 +1,1 @@
+"""The Romeo-scale humanoid (MJCF generated from example-robot-data), its Pinocchio twin, scene builders."""

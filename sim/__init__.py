@@ -1,0 +1,1 @@
+"""The MuJoCo closed loop, fall detection, MCAP recording and replay, and the command line."""
