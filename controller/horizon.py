@@ -1,0 +1,106 @@
+"""The planning problem over one horizon, shared by every planner.
+
+A :class:`Horizon` is what a planner sees: the instants ``t_0..t_K``, the measured initial
+CoM state, the terminal target, the sampled contact points and the scenario's bounds. It
+is built from a scenario for the full-horizon plan (:func:`full_horizon`) and by the
+receding-horizon MPC for each tick.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mcwalk.controller.contact_plan import ContactSamples, FloatArray
+from mcwalk.controller.scenario import Scenario
+from mcwalk.errors import InputError
+
+
+@dataclass(frozen=True)
+class Horizon:
+    """One planning problem: boundary conditions, contacts and bounds over ``K`` steps.
+
+    Attributes:
+        times: ``t_i = t_0 + i dt``, ``i = 0..K``, in [s], shape (K+1,).
+        dt: Time step, in [s].
+        mass: Robot mass ``M``, in [kg].
+        gravity: Gravity ``g``, in [m/s^2], shape (3,).
+        com_position: Initial (measured) CoM position ``x_0``, in [m].
+        com_velocity: Initial CoM velocity ``xd_0``, in [m/s].
+        com_acceleration: Initial CoM acceleration, in [m/s^2] (FPP-SCA's state).
+        com_final: Terminal CoM position ``x_f`` at ``t_K``, in [m].
+        terminal_velocity_zero: Impose ``xd(t_K) = 0``.
+        a_max: Bound on ``||xdd||_inf``, in [m/s^2].
+        contacts: Contact points sampled at ``times``.
+        com_reference: Reference CoM trajectory ``x_r``, in [m], shape (K+1, 3).
+        max_height_above_support: Upper bound on ``z - max(active contact z)``, [m].
+        min_height_above_support: Lower bound on the same quantity, in [m].
+    """
+
+    times: FloatArray
+    dt: float
+    mass: float
+    gravity: FloatArray
+    com_position: FloatArray
+    com_velocity: FloatArray
+    com_acceleration: FloatArray
+    com_final: FloatArray
+    terminal_velocity_zero: bool
+    a_max: float
+    contacts: ContactSamples
+    com_reference: FloatArray
+    max_height_above_support: float | None = None
+    min_height_above_support: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("com_position", "com_velocity", "com_acceleration", "com_final"):
+            value = np.asarray(getattr(self, name))
+            if value.shape != (3,) or not np.isfinite(value).all():
+                raise InputError(f"horizon: {name} must be 3 finite numbers, got {value}")
+        if self.num_steps < 2:
+            raise InputError(f"horizon: need K >= 2 steps, got {self.num_steps}")
+        if not np.isfinite(self.contacts.points).all():
+            raise InputError("horizon: contact points must be finite")
+
+    @property
+    def num_steps(self) -> int:
+        """Number of steps ``K``."""
+        return int(self.times.shape[0] - 1)
+
+    def support_top(self) -> FloatArray:
+        """Per instant, the height of the highest active contact point, in [m] (nan: none)."""
+        z = np.where(self.contacts.active, self.contacts.points[:, :, 2], -np.inf)
+        top = z.max(axis=1)
+        return np.where(np.isfinite(top), top, np.nan)
+
+
+def full_horizon(scenario: Scenario, mass: float | None = None) -> Horizon:
+    """The whole scenario as one horizon (``K = duration / dt``), from ``x(0)`` to ``x(T)``.
+
+    Args:
+        scenario: The scenario.
+        mass: Robot mass in [kg]; required when the scenario takes it from the model.
+    """
+    times = scenario.times()
+    m = scenario.mass if mass is None else mass
+    if m is None:
+        raise InputError(
+            f"scenario '{scenario.name}' takes its mass from the robot model: pass mass="
+        )
+    return Horizon(
+        times=times,
+        dt=scenario.dt,
+        mass=float(m),
+        gravity=scenario.gravity,
+        com_position=scenario.com_initial_position,
+        com_velocity=scenario.com_initial_velocity,
+        com_acceleration=np.zeros(3),
+        com_final=scenario.com_final_position,
+        terminal_velocity_zero=scenario.terminal_velocity_zero,
+        a_max=scenario.a_max,
+        contacts=scenario.contact_plan.sample(times),
+        com_reference=scenario.com_reference(times),
+        max_height_above_support=scenario.max_height_above_support,
+        min_height_above_support=scenario.min_height_above_support,
+    )
