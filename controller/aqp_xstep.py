@@ -1,0 +1,174 @@
+"""AQP's x-step: with the multipliers fixed, problem (8) is a QP in the CoM positions.
+
+With ``alpha`` fixed, each residual of (9) is affine in ``x`` and separates by coordinate
+``d``:
+
+.. math::
+
+    \\varepsilon_i^d = -M \\ddot x_i^d + s_i x_i^d + (M g^d - \\sum_j \\alpha_{ij} c_{ij}^d),
+    \\qquad s_i = \\sum_j \\alpha_{ij},
+
+so with ``R = -M D + diag(s) E`` (``D`` the finite-difference acceleration operator
+(6)-(7), ``E`` the selection of ``x_0..x_{K-1}``) the objective is
+``J_1 = sum_d ||R x^d + r^d||^2``, i.e. ``P = I_3 (x) 2 R^T R`` (Kronecker product) and
+``q^d = 2 R^T r^d`` in OSQP's ``1/2 u^T P u + q^T u``. ``R`` is banded, so ``R^T R`` has
+bandwidth 2; the pattern is the full band, zeros included (in flight ``s_i = 0``), so that
+OSQP's workspace is set up once and only values are updated, across alternations and MPC
+ticks with the same ``K``. The objective is scaled by ``1 / M^2`` (accelerations instead of
+forces), which leaves the minimizer unchanged.
+
+Constraint rows, all linear in ``u = (x^x, x^y, x^z)``: ``x_0 = x(t_0)`` (3), ``x_K = x_f``
+(3), ``x_K - x_{K-1} = 0`` (3, free when not requested), ``|xdd_i^d| <= a_max`` (3K), and
+the reach bound on ``z_i`` (K+1, free where no contact is active).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import osqp  # type: ignore[import-untyped]
+import scipy.sparse as sp
+
+from mcwalk.controller.contact_plan import FloatArray
+from mcwalk.controller.horizon import Horizon
+from mcwalk.errors import SolverError
+
+if TYPE_CHECKING:
+    from mcwalk.controller.aqp import AqpOptions
+
+_ACCEPTED = {osqp.SolverStatus.OSQP_SOLVED.value}
+_INF = np.inf
+
+
+def acceleration_operator(num_steps: int, dt: float) -> FloatArray:
+    """``D`` of shape (K, K+1): ``xdd_i = (D x)_i`` up to the ``xd_0`` term of row 0."""
+    k = num_steps
+    d = np.zeros((k, k + 1))
+    d[0, 0], d[0, 1] = -1.0, 1.0  # xdd_0 = ((x_1 - x_0)/dt - xd_0)/dt
+    for i in range(1, k):
+        d[i, i - 1], d[i, i], d[i, i + 1] = 1.0, -2.0, 1.0
+    return d / dt**2
+
+
+class XStep:
+    """The x-step QP for a fixed ``K``: OSQP set up once, then updated and warm-started.
+
+    Args:
+        num_steps: Horizon length ``K``.
+        options: AQP settings (OSQP tolerances).
+    """
+
+    def __init__(self, num_steps: int, options: AqpOptions) -> None:
+        self.num_steps = num_steps
+        self.options = options
+        k = num_steps
+        n1 = k + 1
+        self.n1 = n1
+        # Upper-triangular band pattern of R^T R (|a - b| <= 2), in CSC order.
+        rows, cols = [], []
+        for c in range(n1):
+            for r in range(max(0, c - 2), c + 1):
+                rows.append(r)
+                cols.append(c)
+        self._band_rows = np.array(rows)
+        self._band_cols = np.array(cols)
+        self._solver: osqp.OSQP | None = None
+        self._dt: float | None = None
+        self._warm: tuple[FloatArray, FloatArray] | None = None
+
+    def _constraint_matrix(self, dt: float) -> sp.csc_matrix:
+        k, n1 = self.num_steps, self.n1
+        e0 = sp.csr_matrix(([1.0], ([0], [0])), shape=(1, n1))
+        ek = sp.csr_matrix(([1.0], ([0], [k])), shape=(1, n1))
+        vk = sp.csr_matrix(([-1.0, 1.0], ([0, 0], [k - 1, k])), shape=(1, n1))
+        d = sp.csr_matrix(acceleration_operator(k, dt))
+        eye3 = sp.identity(3, format="csr")
+        z_sel = sp.hstack([sp.csr_matrix((n1, 2 * n1)), sp.identity(n1)])
+        return sp.vstack([
+            sp.kron(eye3, e0), sp.kron(eye3, ek), sp.kron(eye3, vk), sp.kron(eye3, d), z_sel,
+        ]).tocsc()
+
+    def set_horizon(self, horizon: Horizon) -> None:
+        """Set the bounds of ``horizon`` (and set OSQP up on first use or a new ``dt``)."""
+        k = self.num_steps
+        dt = horizon.dt
+        x0, v0, xf = horizon.com_position, horizon.com_velocity, horizon.com_final
+        # Bounds on D x: xdd = D x - (xd_0 / dt) e_0 must lie in [-a_max, a_max].
+        shift = np.zeros((3, k))
+        shift[:, 0] = v0 / dt
+        a = horizon.a_max
+        acc_l = (-a + shift).ravel()
+        acc_u = (a + shift).ravel()
+        vel = 0.0 if horizon.terminal_velocity_zero else _INF
+        top = horizon.support_top()
+        has = np.isfinite(top)
+        h_lo = horizon.min_height_above_support
+        h_hi = horizon.max_height_above_support
+        z_l = np.where(has & (h_lo is not None), top + (h_lo or 0.0), -_INF)
+        z_u = np.where(has & (h_hi is not None), top + (h_hi or 0.0), _INF)
+        self._l = np.concatenate([x0, xf, np.full(3, -vel), acc_l, z_l])
+        self._u = np.concatenate([x0, xf, np.full(3, vel), acc_u, z_u])
+        if self._solver is None or self._dt != dt:
+            self._dt = dt
+            self._d = acceleration_operator(k, dt)
+            self._a_matrix = self._constraint_matrix(dt)
+            self._setup_needed = True
+
+    def _objective(self, horizon: Horizon, alpha: FloatArray) -> tuple[FloatArray, FloatArray]:
+        k, m = self.num_steps, horizon.mass
+        act = horizon.contacts.active[:k]
+        al = np.where(act, alpha[:k], 0.0)  # (K, N)
+        s = al.sum(axis=1)  # (K,)
+        r = -self._d.copy()
+        r[np.arange(k), np.arange(k)] += s / m
+        # Constant part per coordinate, in [m/s^2] (scaled by 1/M).
+        pulled = np.einsum("tn,tnk->tk", al, horizon.contacts.points[:k]) / m  # (K, 3)
+        const = horizon.gravity[None, :] - pulled
+        const[0] += horizon.com_velocity / horizon.dt  # the xd_0 term of xdd_0
+        rtr = 2.0 * r.T @ r
+        p_data = np.tile(rtr[self._band_rows, self._band_cols], 3)
+        q = 2.0 * (r.T @ const).T.ravel()  # coordinate-major
+        return p_data, q
+
+    def solve(self, horizon: Horizon, alpha: FloatArray,
+              com_guess: FloatArray) -> tuple[FloatArray, int]:
+        """Solve the x-step for fixed ``alpha``.
+
+        Returns:
+            The CoM positions (K+1, 3) and OSQP's iteration count.
+
+        Raises:
+            SolverError: OSQP's status is not ``solved``, or its answer is not finite.
+        """
+        n1 = self.n1
+        p_data, q = self._objective(horizon, alpha)
+        if not (np.isfinite(p_data).all() and np.isfinite(q).all()):
+            raise SolverError("osqp", "non-finite input", "x-step objective is not finite")
+        if self._solver is None or self._setup_needed:
+            rows = np.concatenate([self._band_rows + c * n1 for c in range(3)])
+            cols = np.concatenate([self._band_cols + c * n1 for c in range(3)])
+            p_mat = sp.csc_matrix((p_data, (rows, cols)), shape=(3 * n1, 3 * n1))
+            p_mat.sort_indices()
+            self._solver = osqp.OSQP()
+            o = self.options
+            self._solver.setup(
+                p_mat, q, self._a_matrix, self._l, self._u, verbose=False,
+                eps_abs=o.eps, eps_rel=o.eps, max_iter=o.max_iter, polishing=o.polish,
+                warm_starting=True, scaling=10,
+            )
+            self._setup_needed = False
+            self._perm = np.lexsort((rows, cols))  # COO -> CSC order of p_mat.data
+        else:
+            self._solver.update(Px=p_data[self._perm], q=q, l=self._l, u=self._u)
+        if self._solver is not None:
+            self._solver.warm_start(x=com_guess.T.ravel())
+        res = self._solver.solve()
+        status = int(res.info.status_val)
+        if status not in _ACCEPTED:
+            raise SolverError("osqp", str(res.info.status), "AQP x-step", problem=horizon,
+                              result=res)
+        x = np.asarray(res.x, dtype=float)
+        if not np.isfinite(x).all():
+            raise SolverError("osqp", "non-finite solution", "AQP x-step", result=res)
+        return x.reshape(3, n1).T.copy(), int(res.info.iter)

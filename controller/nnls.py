@@ -1,0 +1,155 @@
+"""Many small 3-row non-negative least-squares problems solved at once.
+
+AQP's alpha-step (Section 3.2) separates into one NNLS per time step: with ``x`` fixed,
+``min_{alpha_i >= 0} ||b_i - W_i alpha_i||`` where the columns of ``W_i`` (3 x N) are the
+vectors ``c_j - x_i``. Called per step from Python (scipy's NNLS) it costs about 15 us a
+step, more than the x-step QP; vectorized in NumPy it is no faster, since the arrays are
+tiny and each operation costs its call overhead. So the loop is compiled with Numba.
+
+Three rows allow an exact direct method. An optimal ``alpha`` can always be chosen with
+linearly independent active columns, hence with at most 3 non-zero entries
+(Caratheodory), and on that support it is the unconstrained least-squares solution.
+Conversely any support whose least-squares solution is non-negative gives a feasible
+point. The optimum is therefore the best, over the supports of size 0 to 3 whose
+least-squares solution is non-negative, of that solution; each has a closed form (Cramer's
+rule with triple products for 3 columns, the 2x2 normal equations, a projection). A
+support of 3 columns fits exactly, so the search stops at the first feasible one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit  # type: ignore[import-untyped]
+from numpy.typing import NDArray
+
+from mcwalk.controller.contact_plan import BoolArray, FloatArray
+
+#: Relative threshold below which a support's columns count as linearly dependent.
+DEGENERATE = 1e-12
+
+
+@dataclass(frozen=True)
+class BatchedNnlsResult:
+    """Solutions of a batch of NNLS problems.
+
+    Attributes:
+        x: Solutions, shape (T, N); 0 where the mask is off.
+        residual: ``||b - W x||`` per problem, shape (T,).
+        support_size: Number of non-zero entries of each solution, shape (T,).
+    """
+
+    x: FloatArray
+    residual: FloatArray
+    support_size: NDArray[np.int64]
+
+
+@njit(cache=True)  # type: ignore[untyped-decorator]
+def _solve_one(v: FloatArray, b: FloatArray, cols: NDArray[np.int64], x: FloatArray) -> int:
+    """NNLS for one step: columns ``v[cols]`` (rows of v are the 3-vectors); writes ``x``."""
+    m = cols.shape[0]
+    # Size 3: exact fit by Cramer's rule, b = a_i v_i + a_j v_j + a_k v_k.
+    for p in range(m):
+        i = cols[p]
+        for q in range(p + 1, m):
+            j = cols[q]
+            for r in range(q + 1, m):
+                k = cols[r]
+                cx = v[j, 1] * v[k, 2] - v[j, 2] * v[k, 1]
+                cy = v[j, 2] * v[k, 0] - v[j, 0] * v[k, 2]
+                cz = v[j, 0] * v[k, 1] - v[j, 1] * v[k, 0]
+                det = v[i, 0] * cx + v[i, 1] * cy + v[i, 2] * cz
+                ni = v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2
+                nj = v[j, 0] ** 2 + v[j, 1] ** 2 + v[j, 2] ** 2
+                nk = v[k, 0] ** 2 + v[k, 1] ** 2 + v[k, 2] ** 2
+                if abs(det) <= DEGENERATE * np.sqrt(ni * nj * nk):
+                    continue
+                a_i = (b[0] * cx + b[1] * cy + b[2] * cz) / det
+                if a_i < 0.0:
+                    continue
+                a_j = (b[0] * (v[k, 1] * v[i, 2] - v[k, 2] * v[i, 1])
+                       + b[1] * (v[k, 2] * v[i, 0] - v[k, 0] * v[i, 2])
+                       + b[2] * (v[k, 0] * v[i, 1] - v[k, 1] * v[i, 0])) / det
+                if a_j < 0.0:
+                    continue
+                a_k = (b[0] * (v[i, 1] * v[j, 2] - v[i, 2] * v[j, 1])
+                       + b[1] * (v[i, 2] * v[j, 0] - v[i, 0] * v[j, 2])
+                       + b[2] * (v[i, 0] * v[j, 1] - v[i, 1] * v[j, 0])) / det
+                if a_k < 0.0:
+                    continue
+                x[i], x[j], x[k] = a_i, a_j, a_k
+                return 3
+    # No exact non-negative fit: the best support of size 2, 1 or 0.
+    bb = b[0] ** 2 + b[1] ** 2 + b[2] ** 2
+    best = bb
+    best_size = 0
+    bi, bj, ai_best, aj_best = -1, -1, 0.0, 0.0
+    for p in range(m):
+        i = cols[p]
+        gii = v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2
+        wbi = v[i, 0] * b[0] + v[i, 1] * b[1] + v[i, 2] * b[2]
+        if gii > 0.0 and wbi > 0.0:
+            res = bb - wbi * wbi / gii
+            if res < best:
+                best, best_size, bi, bj, ai_best = res, 1, i, -1, wbi / gii
+        for q in range(p + 1, m):
+            j = cols[q]
+            gjj = v[j, 0] ** 2 + v[j, 1] ** 2 + v[j, 2] ** 2
+            gij = v[i, 0] * v[j, 0] + v[i, 1] * v[j, 1] + v[i, 2] * v[j, 2]
+            wbj = v[j, 0] * b[0] + v[j, 1] * b[1] + v[j, 2] * b[2]
+            det = gii * gjj - gij * gij
+            if det <= DEGENERATE * gii * gjj:
+                continue
+            a_i = (gjj * wbi - gij * wbj) / det
+            a_j = (gii * wbj - gij * wbi) / det
+            if a_i < 0.0 or a_j < 0.0:
+                continue
+            res = bb - a_i * wbi - a_j * wbj
+            if res < best:
+                best, best_size, bi, bj, ai_best, aj_best = res, 2, i, j, a_i, a_j
+    if best_size >= 1:
+        x[bi] = ai_best
+    if best_size == 2:
+        x[bj] = aj_best
+    return best_size
+
+
+@njit(cache=True)  # type: ignore[untyped-decorator]
+def _solve_all(w: FloatArray, b: FloatArray, mask: BoolArray, x: FloatArray,
+               size: NDArray[np.int64]) -> None:
+    num_t, _, n = w.shape
+    v = np.empty((n, 3))
+    cols = np.empty(n, dtype=np.int64)
+    for t in range(num_t):
+        m = 0
+        for c in range(n):
+            v[c, 0], v[c, 1], v[c, 2] = w[t, 0, c], w[t, 1, c], w[t, 2, c]
+            if mask[t, c]:
+                cols[m] = c
+                m += 1
+        size[t] = _solve_one(v, b[t], cols[:m], x[t])
+
+
+def nnls3(w: FloatArray, b: FloatArray, mask: BoolArray) -> BatchedNnlsResult:
+    """Solve ``min_{x_t >= 0, x_t[~mask_t] = 0} ||b_t - W_t x_t||`` for every ``t``.
+
+    Args:
+        w: Matrices ``W_t`` with 3 rows, shape (T, 3, N).
+        b: Right-hand sides, shape (T, 3).
+        mask: Which columns exist in each problem, shape (T, N).
+
+    Returns:
+        The solutions and residuals.
+    """
+    w = np.ascontiguousarray(w, dtype=np.float64)
+    b = np.ascontiguousarray(b, dtype=np.float64)
+    mask = np.ascontiguousarray(mask, dtype=np.bool_)
+    if w.ndim != 3 or w.shape[1] != 3:
+        raise ValueError(f"nnls3 needs matrices of shape (T, 3, N), got {w.shape}")
+    num_t, _, n = w.shape
+    x = np.zeros((num_t, n))
+    size = np.zeros(num_t, dtype=np.int64)
+    _solve_all(w, b, mask, x, size)
+    residual = np.linalg.norm(b - np.einsum("tmn,tn->tm", w, x), axis=1)
+    return BatchedNnlsResult(x=x, residual=residual, support_size=size)
