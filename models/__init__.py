@@ -1,1 +1,1 @@
-"""The Romeo-scale humanoid (MJCF generated from example-robot-data), its Pinocchio twin, scene builders."""
+"""The Romeo-scale humanoid: MJCF generated from example-robot-data, scenes, Pinocchio twin."""
