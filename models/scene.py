@@ -15,8 +15,8 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from mcwalk.controller.scenario import Scenario, TerrainBox, load_scenario
 
+from mcwalk.controller.scenario import Scenario, TerrainBox, load_scenario
 from mcwalk.errors import ModelError
 
 from . import constants as c
