@@ -1,0 +1,227 @@
+r"""The balance constraints (12) as quadratic forms, and their convex restriction (15).
+
+For a facet ``(a, b)`` of the cone of the contact points (see :mod:`cone_facets`) and the
+CoM position ``p`` and acceleration ``a`` of one time step, ``w_a x w_b`` is affine in
+``p``: ``(c_a - p) x (c_b - p) = c_a x c_b + d x p`` with ``d = c_b - c_a``. The triple
+product (12) is therefore a bilinear, indefinite quadratic in ``u = (p, a)`` (R^6):
+
+.. math::
+
+    \tau(u) = (w_a \times w_b) \cdot (g - a)
+             = (c_a \times c_b) \cdot g + (g \times d) \cdot p
+               - (c_a \times c_b) \cdot a - a^T [d]_\times p \ge 0 .
+
+Written in the form (14), ``u^T A u + q^T u <= b`` with
+
+.. math::
+
+    A = \tfrac12 \begin{bmatrix} 0 & [d]_\times^T \\ [d]_\times & 0 \end{bmatrix}, \quad
+    q = \begin{bmatrix} d \times g \\ c_a \times c_b \end{bmatrix}, \quad
+    b = (c_a \times c_b) \cdot g .
+
+``A`` has eigenvalues ``+-|d|/2`` (each twice) and 0: ``A = A+ + A-`` with ``A+ = L L^T``
+of rank 2. The restriction (15) around ``z`` keeps the convex part and linearizes the
+concave one (a concave function lies below its tangent, so the restricted set is inside
+the true one):
+
+.. math::
+
+    u^T A^+ u + (2 A^- z + q)^T u \le b + z^T A^- z + s, \quad s \ge 0 .
+
+Each constraint is divided by ``c = |w_a(z) x w_b(z)|`` (in [m^2]) so that ``tau / c`` and
+the slack ``s`` are the signed distance of ``g - a`` to the facet plane, in [m/s^2].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mcwalk.controller.cone_facets import (
+    GeneratorChoice,
+    balance_generators,
+    cross3,
+    enumerate_facets_batch,
+)
+from mcwalk.controller.contact_plan import FloatArray
+from mcwalk.controller.horizon import Horizon
+from mcwalk.errors import InputError
+
+
+@dataclass(frozen=True)
+class QuadraticForms:
+    """Constraints (12) in the form (14), ``u^T A u + q^T u <= b``, one per facet.
+
+    Attributes:
+        quad: ``A``, shape (F, 6, 6), on ``u = (p, a)`` (position [m], acceleration
+            [m/s^2]).
+        lin: ``q``, shape (F, 6).
+        rhs: ``b``, shape (F,).
+    """
+
+    quad: FloatArray
+    lin: FloatArray
+    rhs: FloatArray
+
+
+@dataclass(frozen=True)
+class Restriction:
+    """The convex restriction (15) of each constraint, normalized by ``c``.
+
+    ``|factor^T u|^2 <= offset - slope^T u + s`` (a rotated second-order cone).
+
+    Attributes:
+        factor: ``L / sqrt(c)`` with ``A+ = L L^T``, shape (F, 6, 2).
+        slope: ``(2 A- z + q) / c``, shape (F, 6).
+        offset: ``(b + z^T A- z) / c``, shape (F,), in [m/s^2].
+        scale: ``c = |w_a(z) x w_b(z)|``, shape (F,), in [m^2].
+    """
+
+    factor: FloatArray
+    slope: FloatArray
+    offset: FloatArray
+    scale: FloatArray
+
+
+def skew(v: FloatArray) -> FloatArray:
+    """``[v]_x`` such that ``[v]_x y = v x y``, for v of shape (..., 3)."""
+    out = np.zeros((*v.shape[:-1], 3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
+
+def triple_products(point_a: FloatArray, point_b: FloatArray, position: FloatArray,
+                    acceleration: FloatArray, gravity: FloatArray) -> FloatArray:
+    """The triple products (12), ``(w_a x w_b) . (g - a)``, in [m^3/s^2].
+
+    Args:
+        point_a: ``c_a``, in [m], shape (F, 3).
+        point_b: ``c_b``, in [m], shape (F, 3).
+        position: CoM position ``p`` of each facet's step, in [m], shape (F, 3).
+        acceleration: CoM acceleration of each facet's step, in [m/s^2], shape (F, 3).
+        gravity: ``g``, in [m/s^2], shape (3,).
+    """
+    normal = cross3(point_a - position, point_b - position)
+    return np.sum(normal * (np.asarray(gravity) - acceleration), axis=-1)
+
+
+def quadratic_forms(point_a: FloatArray, point_b: FloatArray,
+                    gravity: FloatArray) -> QuadraticForms:
+    """``A, q, b`` of (14) such that ``-tau(u) = u^T A u + q^T u - b`` (see the module)."""
+    g = np.asarray(gravity, dtype=float)
+    d = point_b - point_a
+    ab = cross3(point_a, point_b)
+    num = d.shape[0]
+    quad = np.zeros((num, 6, 6))
+    dx = skew(d)
+    quad[:, 3:, :3] = 0.5 * dx
+    quad[:, :3, 3:] = 0.5 * dx.transpose(0, 2, 1)
+    lin = np.concatenate([cross3(d, np.broadcast_to(g, d.shape)), ab], axis=1)
+    return QuadraticForms(quad=quad, lin=lin, rhs=ab @ g)
+
+
+def split_psd(quad: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Split ``A = A+ + A-`` by eigen-decomposition.
+
+    Args:
+        quad: Symmetric matrices, shape (F, 6, 6), each of rank <= 4 with two positive
+            and two negative eigenvalues (as in (12)).
+
+    Returns:
+        ``L`` with ``A+ = L L^T`` (shape (F, 6, 2), the two largest eigenvalues), and
+        ``A-`` (shape (F, 6, 6), from the two smallest). The factor keeps a fixed shape
+        so that the solver's sparsity pattern does not depend on the data.
+    """
+    values, vectors = np.linalg.eigh(quad)
+    factor = vectors[:, :, -2:] * np.sqrt(np.maximum(values[:, None, -2:], 0.0))
+    neg = np.minimum(values[:, :2], 0.0)
+    minus = np.einsum("fik,fk,fjk->fij", vectors[:, :, :2], neg, vectors[:, :, :2])
+    return factor, minus
+
+
+def restrict(forms: QuadraticForms, around: FloatArray, scale: FloatArray) -> Restriction:
+    """The restriction (15) of each constraint around ``z``, divided by ``c``.
+
+    Args:
+        forms: The constraints (14).
+        around: The linearization point ``z = (p, a)`` of each facet, shape (F, 6).
+        scale: The normalization ``c`` of each facet, in [m^2], shape (F,).
+    """
+    factor, minus = split_psd(forms.quad)
+    mz = np.einsum("fij,fj->fi", minus, around)
+    slope = (2.0 * mz + forms.lin) / scale[:, None]
+    offset = (forms.rhs + np.sum(around * mz, axis=1)) / scale
+    return Restriction(factor=factor / np.sqrt(scale)[:, None, None], slope=slope,
+                       offset=offset, scale=scale)
+
+
+def restriction_value(restriction: Restriction, u: FloatArray) -> FloatArray:
+    """``|factor^T u|^2 + slope^T u - offset``: <= 0 where the restriction holds, (F,)."""
+    y = np.einsum("fik,fi->fk", restriction.factor, u)
+    return np.sum(y * y, axis=1) + np.sum(restriction.slope * u, axis=1) - restriction.offset
+
+
+@dataclass(frozen=True)
+class HorizonFacets:
+    """The balance constraints (12) of a horizon, kept fixed for one succession.
+
+    Attributes:
+        step: The step ``i`` (1..K) of each facet, shape (F,).
+        point_a: ``c_a`` of each facet, in [m], shape (F, 3).
+        point_b: ``c_b`` of each facet, in [m], shape (F, 3).
+    """
+
+    step: NDArray[np.int64]
+    point_a: FloatArray
+    point_b: FloatArray
+
+    @property
+    def count(self) -> int:
+        """Number of facets F."""
+        return int(self.step.size)
+
+
+def horizon_facets(horizon: Horizon, positions: FloatArray,
+                   choice: GeneratorChoice = "paper") -> HorizonFacets:
+    """Enumerate the facets of every step's cone at the CoM positions ``positions``.
+
+    Steps in flight (no contact) have no facet (the planner imposes ``a = g`` there);
+    steps whose generators positively span R^3 have none either (always balanced).
+
+    Args:
+        horizon: The horizon (its contacts).
+        positions: The linearization point's CoM positions, in [m], shape (K+1, 3).
+        choice: Which contact points generate the cone (see :func:`balance_generators`).
+
+    Raises:
+        InputError: The active contacts of a step span a cone of dimension < 3 (e.g. a
+            single point contact), which triple products (12) cannot describe.
+    """
+    groups: dict[int, list[tuple[int, FloatArray]]] = {}
+    for i in range(1, horizon.num_steps + 1):
+        points = balance_generators(horizon.contacts, i, choice)
+        if points.shape[0] > 0:
+            groups.setdefault(points.shape[0], []).append((i, points))
+    steps, first, second = [], [], []
+    for members in groups.values():
+        gens = np.stack([pts - positions[i] for i, pts in members])
+        for (i, pts), facets in zip(members, enumerate_facets_batch(gens), strict=True):
+            if facets.rank < 3:
+                raise InputError(
+                    f"fpp-sca: at step {i} (t = {horizon.times[i]:.3f} s) the active "
+                    f"contacts span a cone of dimension {facets.rank} < 3 seen from the "
+                    "CoM; the triple products (12) need a 3-D cone (add a contact)")
+            steps.append(np.full(facets.pairs.shape[0], i))
+            first.append(pts[facets.pairs[:, 0]])
+            second.append(pts[facets.pairs[:, 1]])
+    if not steps:
+        return HorizonFacets(step=np.zeros(0, dtype=np.int64), point_a=np.zeros((0, 3)),
+                             point_b=np.zeros((0, 3)))
+    step = np.concatenate(steps).astype(np.int64)
+    order = np.argsort(step, kind="stable")
+    return HorizonFacets(step=step[order], point_a=np.concatenate(first)[order],
+                         point_b=np.concatenate(second)[order])

@@ -1,0 +1,306 @@
+r"""One succession of FPP-SCA: problem (13) restricted as in (15), in Clarabel's conic form.
+
+Sparse form (chosen over the condensed jerk-only form; PAPER-NOTES measured it about 8x
+faster per succession, with fewer successions): the variables are the states
+``X_i = (p_i, v_i, a_i)``, ``i = 1..K`` (position [m], velocity [m/s], acceleration
+[m/s^2]; ``X_0`` is the measured state), the jerks ``j_i``, ``i = 0..K-1`` [m/s^3], held
+constant over ``[t_i, t_{i+1}]``, and one slack per facet constraint. The dynamics are the
+exact discretization of the triple integrator,
+
+.. math::
+
+    X_{i+1} = A_d X_i + B_d j_i, \quad
+    A_d = \begin{bmatrix} 1 & \delta t & \delta t^2/2 \\ 0 & 1 & \delta t \\
+          0 & 0 & 1 \end{bmatrix} \otimes I_3, \quad
+    B_d = \begin{bmatrix} \delta t^3/6 \\ \delta t^2/2 \\ \delta t \end{bmatrix}
+          \otimes I_3,
+
+as equality constraints, so each balance constraint involves only the 6 coordinates
+``(p_i, a_i)`` of its own step and every row stays short. The objective is J2 of (13),
+
+.. math::  J_2 = \sum_{i=1}^{K} Q_1 \|p_i - x_r(t_i)\|^2 + Q_2 \|j_{i-1}\|^2,
+
+plus a soft terminal cost ``Q_f ||p_K - x_f||^2`` and the slack penalty of (15),
+``lambda sum s^2`` (the paper) or ``lambda sum s`` (exact l1, FPP-SCA's reference [13]).
+
+Clarabel solves ``min 1/2 u^T P u + q^T u  s.t.  A u + s = b, s in K`` with the cones in
+the order: zero (dynamics, flight ``a_i = g``, hard terminal conditions), non-negative
+(``|a_i|_inf <= a_max``, the reach bounds, ``s >= 0``), then one 4-D second-order cone per
+facet holding ``|L^T u|^2 <= t`` as ``((t+1)/2, (t-1)/2, L^T u)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from mcwalk.controller.contact_plan import FloatArray
+from mcwalk.controller.fpp_sca_balance import Restriction
+from mcwalk.controller.horizon import Horizon
+
+
+@dataclass(frozen=True)
+class ProblemWeights:
+    """Weights of (13) and (15).
+
+    Attributes:
+        q_tracking: ``Q1``, in [1/m^2].
+        q_jerk: ``Q2``, in [s^6/m^2].
+        slack_weight: ``lambda`` (per [m/s^2] of slack, or its square).
+        squared_slack: ``lambda sum s^2`` (paper) instead of ``lambda sum s`` (l1).
+        terminal_weight: ``Q_f`` of the soft terminal cost, in [1/m^2] (ignored if hard).
+        terminal_hard: Impose ``p_K = x_f`` instead of the soft cost.
+    """
+
+    q_tracking: float
+    q_jerk: float
+    slack_weight: float
+    squared_slack: bool
+    terminal_weight: float
+    terminal_hard: bool
+
+
+@dataclass(frozen=True)
+class StaticRows:
+    """The rows of the conic problem that do not depend on the succession.
+
+    Attributes:
+        eq_rows, eq_cols, eq_vals, eq_rhs: The zero-cone rows (COO) and right side.
+        ineq_rows, ineq_cols, ineq_vals, ineq_rhs: The non-negative rows and right side.
+        p_diag: Diagonal of ``P`` over states and jerks, shape (12K,).
+        q_lin: ``q`` over states and jerks, shape (12K,).
+        constant: Constant term of the objective (without slack).
+        flight: Which steps ``0..K`` have no active contact, shape (K+1,).
+    """
+
+    eq_rows: NDArray[np.int64]
+    eq_cols: NDArray[np.int64]
+    eq_vals: FloatArray
+    eq_rhs: FloatArray
+    ineq_rows: NDArray[np.int64]
+    ineq_cols: NDArray[np.int64]
+    ineq_vals: FloatArray
+    ineq_rhs: FloatArray
+    p_diag: FloatArray
+    q_lin: FloatArray
+    constant: float
+    flight: NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class SuccessionProblem:
+    """The convex problem (15) of one succession, ready for Clarabel.
+
+    Attributes:
+        P: Upper triangle of the objective Hessian (CSC).
+        q: Linear objective.
+        A: Constraint matrix (CSC).
+        b: Constraint right side.
+        cones: Clarabel cones, in row order.
+        num_steps: ``K``.
+        num_facets: ``F``, the number of balance constraints (and slacks).
+        constant: Constant term of the objective.
+    """
+
+    P: sp.csc_matrix
+    q: FloatArray
+    A: sp.csc_matrix
+    b: FloatArray
+    cones: list[Any]
+    num_steps: int
+    num_facets: int
+    constant: float
+
+    def pattern_key(self) -> tuple[Any, ...]:
+        """What must match for Clarabel to update values instead of rebuilding."""
+        return (self.P.shape, self.A.shape, self.P.indptr.tobytes(),
+                self.P.indices.tobytes(), self.A.indptr.tobytes(), self.A.indices.tobytes(),
+                tuple(repr(c) for c in self.cones))
+
+
+def transition(dt: float) -> tuple[FloatArray, FloatArray]:
+    """``A_d`` (9x9) and ``B_d`` (9x3) of the exact constant-jerk discretization."""
+    a1 = np.array([[1.0, dt, dt * dt / 2.0], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    b1 = np.array([[dt**3 / 6.0], [dt * dt / 2.0], [dt]])
+    return np.kron(a1, np.eye(3)), np.kron(b1, np.eye(3))
+
+
+def rollout(initial_state: FloatArray, jerk: FloatArray, dt: float) -> FloatArray:
+    """States ``X_0..X_K`` (rows ``(p, v, a)``, shape (K+1, 9)) from ``X_0`` and jerks (K, 3)."""
+    ad, bd = transition(dt)
+    states = np.zeros((jerk.shape[0] + 1, 9))
+    states[0] = initial_state
+    for i in range(jerk.shape[0]):
+        states[i + 1] = ad @ states[i] + bd @ jerk[i]
+    return states
+
+
+def state_column(step: int, k: int) -> int:
+    """Column of coordinate ``k`` (0..8: p, v, a) of ``X_step``, ``step >= 1``."""
+    return 9 * (step - 1) + k
+
+
+def build_static_rows(horizon: Horizon, weights: ProblemWeights,
+                      clearance: float | None = 0.0) -> StaticRows:
+    """Dynamics, bounds, terminal conditions and the objective's states/jerks part.
+
+    Args:
+        horizon: The horizon.
+        weights: The weights of (13) and (15).
+        clearance: Addition to (13), in [m]: the CoM stays at least this far on the
+            outer side of every active contact's surface, ``n_j . (p_i - c_j) >=
+            clearance``. This is the half-space part of the assumption behind (4),
+            ``x - c_j`` in the friction cone ``F_j``; without it a succession can carry
+            the CoM through the support, where the cone and its facets flip. ``None``
+            leaves it out.
+    """
+    k_steps = horizon.num_steps
+    ad, bd = transition(horizon.dt)
+    n_state = 9 * k_steps
+    rows: list[FloatArray] = []
+    cols: list[FloatArray] = []
+    vals: list[FloatArray] = []
+    rhs: list[FloatArray] = []
+
+    def add(r: FloatArray, c: FloatArray, v: FloatArray) -> None:
+        rows.append(np.asarray(r, dtype=np.int64))
+        cols.append(np.asarray(c, dtype=np.int64))
+        vals.append(np.asarray(v, dtype=float))
+
+    x0 = np.concatenate([horizon.com_position, horizon.com_velocity,
+                         horizon.com_acceleration])
+    ri, ci = np.nonzero(ad)
+    rb, cb = np.nonzero(bd)
+    for i in range(k_steps):  # X_{i+1} - A_d X_i - B_d j_i = 0 (A_d X_0 when i = 0)
+        base = 9 * i
+        add(base + np.arange(9), base + np.arange(9), np.ones(9))
+        if i > 0:
+            add(base + ri, 9 * (i - 1) + ci, -ad[ri, ci])
+        add(base + rb, n_state + 3 * i + cb, -bd[rb, cb])
+        rhs.append(ad @ x0 if i == 0 else np.zeros(9))
+    row = n_state
+    flight = ~horizon.contacts.active.any(axis=1)
+    g = np.asarray(horizon.gravity, dtype=float)
+    for step in np.flatnonzero(flight[1:]) + 1:  # in flight (no contact): a_i = g
+        add(row + np.arange(3), state_column(int(step), 6) + np.arange(3), np.ones(3))
+        rhs.append(g.copy())
+        row += 3
+    if weights.terminal_hard:
+        add(row + np.arange(3), state_column(k_steps, 0) + np.arange(3), np.ones(3))
+        rhs.append(np.asarray(horizon.com_final, dtype=float))
+        row += 3
+    if horizon.terminal_velocity_zero:
+        add(row + np.arange(3), state_column(k_steps, 3) + np.arange(3), np.ones(3))
+        rhs.append(np.zeros(3))
+        row += 3
+    eq = (np.concatenate(rows), np.concatenate(cols), np.concatenate(vals),
+          np.concatenate(rhs))
+
+    rows, cols, vals, rhs = [], [], [], []
+    acc_cols = np.array([state_column(i, 6 + k) for i in range(1, k_steps + 1)
+                         for k in range(3)])
+    n_acc = acc_cols.size
+    add(np.arange(n_acc), acc_cols, np.ones(n_acc))  # a <= a_max
+    add(n_acc + np.arange(n_acc), acc_cols, -np.ones(n_acc))  # -a <= a_max
+    rhs.append(np.full(2 * n_acc, horizon.a_max))
+    row = 2 * n_acc
+    top = horizon.support_top()
+    for i in range(1, k_steps + 1):
+        if np.isnan(top[i]):
+            continue
+        z_col = state_column(i, 2)
+        if horizon.max_height_above_support is not None:  # z_i - top_i <= h_max
+            add([row], [z_col], [1.0])
+            rhs.append(np.array([top[i] + horizon.max_height_above_support]))
+            row += 1
+        if horizon.min_height_above_support is not None:  # top_i + h_min - z_i <= 0
+            add([row], [z_col], [-1.0])
+            rhs.append(np.array([-(top[i] + horizon.min_height_above_support)]))
+            row += 1
+
+    if clearance is not None:
+        contacts = horizon.contacts
+        for i in range(1, k_steps + 1):
+            for owner in np.unique(contacts.contact_of_point[contacts.active[i]]):
+                pts = (contacts.contact_of_point == owner) & contacts.active[i]
+                normal = contacts.normals[i, np.flatnonzero(pts)[0]]
+                add(np.full(3, row), state_column(i, 0) + np.arange(3), -normal)
+                height = float(np.max(contacts.points[i, pts] @ normal))
+                rhs.append(np.array([-(height + clearance)]))
+                row += 1
+
+    ref = np.asarray(horizon.com_reference, dtype=float)
+    p_diag = np.zeros(12 * k_steps)
+    q_lin = np.zeros(12 * k_steps)
+    for i in range(1, k_steps + 1):
+        pc = state_column(i, 0) + np.arange(3)
+        p_diag[pc] = 2.0 * weights.q_tracking
+        q_lin[pc] = -2.0 * weights.q_tracking * ref[i]
+    p_diag[n_state:] = 2.0 * weights.q_jerk
+    constant = weights.q_tracking * float(np.sum(ref[1:] ** 2))
+    if not weights.terminal_hard and weights.terminal_weight > 0.0:
+        pc = state_column(k_steps, 0) + np.arange(3)
+        xf = np.asarray(horizon.com_final, dtype=float)
+        p_diag[pc] += 2.0 * weights.terminal_weight
+        q_lin[pc] += -2.0 * weights.terminal_weight * xf
+        constant += weights.terminal_weight * float(xf @ xf)
+    return StaticRows(*eq, np.concatenate(rows), np.concatenate(cols), np.concatenate(vals),
+                      np.concatenate(rhs), p_diag, q_lin, constant, flight)
+
+
+def build_succession(static: StaticRows, weights: ProblemWeights, facet_step: NDArray[np.int64],
+                     restriction: Restriction) -> SuccessionProblem:
+    """Assemble (15) for one succession.
+
+    Args:
+        static: The rows built once per horizon by :func:`build_static_rows`.
+        weights: The weights.
+        facet_step: The step ``i`` (1..K) of each facet constraint, shape (F,).
+        restriction: The restricted constraints (15), one per facet.
+    """
+    k_steps = static.p_diag.size // 12
+    num_f = int(facet_step.size)
+    n_var = 12 * k_steps + num_f
+    slack_col = 12 * k_steps + np.arange(num_f)
+    n_eq = int(static.eq_rhs.size)
+    n_ineq_static = int(static.ineq_rhs.size)
+    # s >= 0, as -s <= 0
+    slack_rows = n_eq + n_ineq_static + np.arange(num_f)
+    # One 4-row second-order cone per facet, on u = (p_i, a_i) and s_f.
+    first = n_eq + n_ineq_static + num_f + 4 * np.arange(num_f)
+    u_cols = np.stack([np.array([state_column(int(i), k) for k in (0, 1, 2, 6, 7, 8)])
+                       for i in facet_step]) if num_f else np.zeros((0, 6), dtype=np.int64)
+    half_slope = 0.5 * restriction.slope
+    soc_rows = np.concatenate([
+        np.repeat(first, 6), np.repeat(first, 1), np.repeat(first + 1, 6),
+        np.repeat(first + 1, 1), np.repeat(first + 2, 6), np.repeat(first + 3, 6)])
+    soc_cols = np.concatenate([u_cols.ravel(), slack_col, u_cols.ravel(), slack_col,
+                               u_cols.ravel(), u_cols.ravel()])
+    soc_vals = np.concatenate([
+        half_slope.ravel(), np.full(num_f, -0.5), half_slope.ravel(), np.full(num_f, -0.5),
+        -restriction.factor[:, :, 0].ravel(), -restriction.factor[:, :, 1].ravel()])
+    soc_rhs = np.zeros(4 * num_f)
+    soc_rhs[0::4] = 0.5 * (restriction.offset + 1.0)
+    soc_rhs[1::4] = 0.5 * (restriction.offset - 1.0)
+    rows = np.concatenate([static.eq_rows, n_eq + static.ineq_rows, slack_rows, soc_rows])
+    cols = np.concatenate([static.eq_cols, static.ineq_cols, slack_col, soc_cols])
+    vals = np.concatenate([static.eq_vals, static.ineq_vals, -np.ones(num_f), soc_vals])
+    n_rows = n_eq + n_ineq_static + 5 * num_f
+    a_mat = sp.coo_matrix((vals, (rows, cols)), shape=(n_rows, n_var)).tocsc()
+    b_vec = np.concatenate([static.eq_rhs, static.ineq_rhs, np.zeros(num_f), soc_rhs])
+    p_diag = np.concatenate([static.p_diag, np.full(num_f, 2.0 * weights.slack_weight
+                                                    if weights.squared_slack else 0.0)])
+    nz = np.flatnonzero(p_diag)
+    p_mat = sp.csc_matrix((p_diag[nz], (nz, nz)), shape=(n_var, n_var))
+    q_vec = np.concatenate([static.q_lin, np.full(num_f, 0.0 if weights.squared_slack
+                                                  else weights.slack_weight)])
+    cones: list[Any] = [clarabel.ZeroConeT(n_eq),
+                        clarabel.NonnegativeConeT(n_ineq_static + num_f)]
+    cones += [clarabel.SecondOrderConeT(4)] * num_f
+    return SuccessionProblem(P=p_mat, q=q_vec, A=a_mat, b=b_vec, cones=cones,
+                             num_steps=k_steps, num_facets=num_f, constant=static.constant)
