@@ -134,6 +134,9 @@ class AqpPlanner:
         self.options = options or AqpOptions()
         self._xstep_type = XStep
         self._xstep: XStep | None = None
+        # Load the compiled alpha-step now (about 0.5 s once per process, from Numba's
+        # cache) rather than inside the first timed solve.
+        nnls3(np.ones((1, 3, 1)), np.ones((1, 3)), np.ones((1, 1), dtype=bool))
 
     def solve(self, horizon: Horizon, warm_start: WarmStart | None = None) -> Plan:
         """Plan the CoM over ``horizon`` (see the module docstring).

@@ -163,7 +163,7 @@ class XStep:
             self._solver.update(Px=p_data[self._perm], q=q, l=self._l, u=self._u)
         if self._solver is not None:
             self._solver.warm_start(x=com_guess.T.ravel())
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)  # the status is checked below
         status = int(res.info.status_val)
         if status not in _ACCEPTED:
             raise SolverError("osqp", str(res.info.status), "AQP x-step", problem=horizon,

@@ -111,8 +111,9 @@ def friction_cone_margin(
 def projected_zmp(
     com: FloatArray, com_acc: FloatArray, gravity: FloatArray, ground_height: FloatArray
 ) -> FloatArray:
-    """The projected ZMP of (10), corrected: where the line through ``x`` along ``g - xdd``
-    meets the plane ``z = ground_height``.
+    """The projected ZMP of (10), corrected: ``x`` projected along ``g - xdd`` on the ground.
+
+    It is where the line through ``x`` along ``g - xdd`` meets ``z = ground_height``.
 
     Eq. (10) as printed is not dimensionally consistent; the projected point is
     ``x + s (g - xdd)`` with ``s = (h - z) / (g_z - zdd)`` (on flat ground

@@ -110,7 +110,7 @@ class Scenario:
 
     def times(self) -> FloatArray:
         """The instants ``t_i = i dt``, ``i = 0..K``, in [s]."""
-        return np.arange(self.num_steps + 1) * self.dt
+        return np.arange(self.num_steps + 1, dtype=np.float64) * self.dt
 
     def com_reference(self, times: FloatArray) -> FloatArray:
         """The reference CoM trajectory ``x_r(t)`` of (13), in [m], shape (T, 3).
@@ -124,7 +124,7 @@ class Scenario:
         ref = (1.0 - s) * self.com_initial_position + s * self.com_final_position
         support = self.contact_plan.sample(times).support_height
         ref[:, 2] = support + self.com_reference_height
-        return ref
+        return np.asarray(ref, dtype=np.float64)
 
     def with_mass(self, mass: float) -> Scenario:
         """A copy with the robot mass set, in [kg]."""
@@ -160,11 +160,15 @@ class _Reader:
             return default
         return self.table[key]
 
+    def optional_number(self, key: str, positive: bool = False,
+                        non_negative: bool = False) -> float | None:
+        if self.raw(key, None) is None:
+            return None
+        return self.number(key, positive=positive, non_negative=non_negative)
+
     def number(self, key: str, default: Any = ..., positive: bool = False,
                non_negative: bool = False) -> float:
         value = self.raw(key, default)
-        if value is None:
-            return value  # type: ignore[no-any-return]
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(key, f"expected a number, got {value!r}")
         value = float(value)
@@ -228,7 +232,7 @@ def _parse_contact(r: _Reader, duration: float) -> Contact:
     else:
         size = (0.0, 0.0)
     mu = r.number("mu", positive=True)
-    max_force = r.number("max_force", default=None, positive=True)
+    max_force = r.optional_number("max_force", positive=True)
     phases: list[Phase] = []
     phase_readers = r.tables("phases")
     if not phase_readers:
@@ -273,8 +277,8 @@ def parse_scenario(data: Mapping[str, Any], source: str = "") -> Scenario:
     mass = None if mass_value == "model" else robot.number("mass", positive=True)
     com = r.sub("com")
     a_max = com.number("a_max", positive=True)
-    max_h = com.number("max_height_above_support", default=None, positive=True)
-    min_h = com.number("min_height_above_support", default=None, non_negative=True)
+    max_h = com.optional_number("max_height_above_support", positive=True)
+    min_h = com.optional_number("min_height_above_support", non_negative=True)
     if max_h is not None and min_h is not None and min_h >= max_h:
         raise com.fail("min_height_above_support", "must be below max_height_above_support")
     contacts = tuple(_parse_contact(c, duration) for c in r.tables("contacts"))

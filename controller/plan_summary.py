@@ -1,0 +1,110 @@
+"""What ``mcwalk plan`` reports about a plan: the JSON summary and the saved arrays.
+
+Every plan is judged by the independent oracle of :mod:`mcwalk.controller.balance`, not by
+the planner's own account.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mcwalk.controller.balance import (
+    BalanceCheck,
+    check_balance,
+    friction_cone_margin,
+    projected_zmp,
+)
+from mcwalk.controller.contact_plan import FloatArray
+from mcwalk.controller.horizon import Horizon
+from mcwalk.controller.plan import Plan
+
+
+@dataclass(frozen=True)
+class PlanReport:
+    """A plan with the oracle's verdict.
+
+    Attributes:
+        plan: The plan.
+        horizon: The problem it solves.
+        oracle: Balance check at the instants where the plan defines an acceleration.
+        zmp: Projected ZMP (10) on the support surface, in [m], shape (K+1, 3).
+        cone_margin_min: Smallest friction-cone margin over active contacts (>= 0: the
+            assumption behind (4) holds).
+        feasible: The oracle residual is below ``tolerance`` times ``M |g|`` everywhere.
+    """
+
+    plan: Plan
+    horizon: Horizon
+    oracle: BalanceCheck
+    zmp: FloatArray
+    cone_margin_min: float
+    feasible: bool
+
+
+def evaluate(plan: Plan, horizon: Horizon, tolerance: float = 0.01) -> PlanReport:
+    """Judge ``plan`` with the oracle (at the instants with a defined acceleration)."""
+    sel = np.asarray(plan.acc_defined, dtype=bool).copy()
+    sel[0] = sel[0] and plan.stats.planner == "aqp"  # FPP-SCA's x_0 state is given
+    c = horizon.contacts
+    oracle = check_balance(plan.com[sel], plan.com_acc[sel], c.points[sel], c.active[sel],
+                           horizon.mass, horizon.gravity)
+    zmp = projected_zmp(plan.com, plan.com_acc, horizon.gravity, c.support_height)
+    margin = friction_cone_margin(plan.com, c.points, c.normals, c.mu)
+    cone_min = float(margin[c.active].min()) if c.active.any() else 0.0
+    return PlanReport(plan=plan, horizon=horizon, oracle=oracle, zmp=zmp,
+                      cone_margin_min=cone_min, feasible=oracle.balanced(tolerance))
+
+
+def summary(report: PlanReport, scenario: str) -> dict[str, Any]:
+    """The ``plan --json`` object of the contract (SI units)."""
+    s = report.plan.stats
+    return {
+        "scenario": scenario,
+        "planner": s.planner,
+        "K": report.plan.num_steps,
+        "dt": report.horizon.dt,
+        "qp_solves": s.qp_solves,
+        "iterations": s.iterations,
+        "solve_ms": s.solve_ms,
+        "objective_history": list(s.objective_history),
+        "slack_history": list(s.slack_history),
+        "balance_residual_max": float(report.oracle.residual.max()),
+        "balance_residual_max_relative": float(report.oracle.relative().max()),
+        "friction_cone_margin_min": report.cone_margin_min,
+        "max_slack": s.max_slack,
+        "feasible": report.feasible,
+        "status": s.status,
+    }
+
+
+def save_npz(report: PlanReport, path: Path) -> None:
+    """Write the arrays of ``plan --save`` (see the contract)."""
+    p, c = report.plan, report.horizon.contacts
+    alpha = p.alpha if p.alpha is not None else report_alpha(report)
+    arrays: dict[str, Any] = {
+        "t": p.times, "com": p.com, "com_vel": p.com_vel, "com_acc": p.com_acc,
+        "contact_points": c.points, "contact_active": c.active,
+        "alpha": np.where(c.active, alpha, 0.0),
+        "mass": np.array(report.horizon.mass), "gravity": report.horizon.gravity,
+        "zmp": report.zmp, "com_reference": report.horizon.com_reference,
+        "acc_defined": p.acc_defined, "contact_names": np.array(c.names),
+        "contact_of_point": c.contact_of_point,
+    }
+    if p.jerk is not None:
+        arrays["jerk"] = p.jerk
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, **arrays)
+
+
+def report_alpha(report: PlanReport) -> FloatArray:
+    """The oracle's multipliers spread back over all instants, shape (K+1, N)."""
+    p = report.plan
+    sel = np.asarray(p.acc_defined, dtype=bool).copy()
+    sel[0] = sel[0] and p.stats.planner == "aqp"
+    alpha = np.zeros((p.num_steps + 1, report.horizon.contacts.num_points))
+    alpha[sel] = report.oracle.alpha
+    return alpha

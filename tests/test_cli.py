@@ -1,0 +1,86 @@
+"""The command line: outputs, exit codes and one-line error messages."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import tomli_w
+
+from mcwalk.controller.scenario import builtin_scenarios
+
+
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "mcwalk", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_scenarios_lists_builtins() -> None:
+    out = _run("scenarios")
+    assert out.returncode == 0
+    assert {"walk", "walk-hand", "jump", "stairs-hand"} <= set(out.stdout.split())
+
+
+def test_plan_json_and_save(tmp_path: Path) -> None:
+    npz = tmp_path / "walk.npz"
+    out = _run("plan", "walk", "--planner", "aqp", "--json", "--save", str(npz),
+               "--plot", str(tmp_path))
+    assert out.returncode == 0, out.stderr
+    info = json.loads(out.stdout.strip().splitlines()[-1])
+    for key in ("scenario", "planner", "K", "dt", "qp_solves", "iterations", "solve_ms",
+                "objective_history", "balance_residual_max", "max_slack", "feasible"):
+        assert key in info
+    assert info["K"] == 45 and info["feasible"] is True
+    assert info["balance_residual_max"] < 0.01 * 36.66 * 9.81
+    data = np.load(npz)
+    assert data["com"].shape == (46, 3) and data["t"].shape == (46,)
+    assert data["contact_points"].shape == (46, 8, 3)
+    assert data["contact_active"].dtype == bool
+    assert (data["alpha"][~data["contact_active"]] == 0).all()
+    assert float(data["mass"]) == pytest.approx(36.66)
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == ["walk_aqp_xy.png",
+                                                              "walk_aqp_z.png"]
+
+
+def _bad_scenario(tmp_path: Path, edit) -> Path:  # type: ignore[no-untyped-def]
+    data = tomllib.loads(builtin_scenarios()["walk"].read_text())
+    edit(data)
+    path = tmp_path / "bad.toml"
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
+@pytest.mark.parametrize("field,edit", [
+    ("com.a_max", lambda d: d["com"].pop("a_max")),
+    ("contacts[0].kind", lambda d: d["contacts"][0].update(kind="blob")),
+    ("contacts[1].mu", lambda d: d["contacts"][1].update(mu=0.0)),
+    ("timing.duration", lambda d: d["timing"].update(duration=4.55)),
+])
+def test_bad_scenario_exit_2_one_line(tmp_path: Path, field: str, edit) -> None:  # type: ignore[no-untyped-def]
+    out = _run("plan", str(_bad_scenario(tmp_path, edit)), "--planner", "aqp")
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0]
+    assert "Traceback" not in out.stderr
+
+
+def test_unknown_planner_and_scenario_exit_2() -> None:
+    out = _run("plan", "walk", "--planner", "ipopt")
+    assert out.returncode == 2 and "--planner" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+    out = _run("plan", "nowhere", "--planner", "aqp")
+    assert out.returncode == 2 and "nowhere" in out.stderr and "walk" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_unbalanceable_plan_exits_1(tmp_path: Path) -> None:
+    # An a_max far below what the sway needs: AQP returns its best, which is not balanced.
+    path = _bad_scenario(tmp_path, lambda d: d["com"].update(a_max=0.2))
+    out = _run("plan", str(path), "--planner", "aqp", "--json")
+    assert out.returncode == 1
+    assert json.loads(out.stdout.strip().splitlines()[-1])["feasible"] is False
