@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
-from mcwalk.errors import UnknownNameError
+from mcwalk.errors import ModelError, UnknownNameError
 
 from .constants import EFFORT_LIMITS, JOINT_GROUPS, JOINT_NAMES
 
@@ -31,6 +31,14 @@ class ActuatorVariant:
     name: str
     description: str
     group_scales: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for group, factor in self.group_scales.items():
+            if group not in JOINT_GROUPS:
+                raise UnknownNameError("joint group", group, sorted(JOINT_GROUPS))
+            if not factor > 0.0:
+                raise ModelError(f"variant '{self.name}': scale of '{group}' must be > 0, "
+                                 f"got {factor}")
 
     def scale(self, joint: str) -> float:
         """Scale of ``joint``'s effort limit (the product over the groups holding it)."""

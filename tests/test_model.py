@@ -13,7 +13,7 @@ import pinocchio as pin
 import pytest
 
 from mcwalk.controller.scenario import builtin_scenarios, load_scenario
-from mcwalk.errors import UnknownNameError
+from mcwalk.errors import ModelError, UnknownNameError
 from mcwalk.models import constants as c
 from mcwalk.models.cache import cache_root, ensure_robot, generate
 from mcwalk.models.scene import build_scene, cli_build, load_model
@@ -26,7 +26,7 @@ from mcwalk.models.twin import (
     v_from_mujoco,
 )
 from mcwalk.models.urdf import read_urdf
-from mcwalk.models.variants import VARIANTS, get_variant
+from mcwalk.models.variants import VARIANTS, ActuatorVariant, get_variant
 
 TOL = 1e-9
 
@@ -234,6 +234,13 @@ def test_unknown_variant_lists_the_choices() -> None:
     scenario = replace(load_scenario("walk"), robot_variant="hulk")
     with pytest.raises(UnknownNameError):
         build_scene(scenario)
+
+
+def test_variant_rejects_bad_groups_and_scales() -> None:
+    with pytest.raises(UnknownNameError):
+        ActuatorVariant("x", "", {"tentacles": 2.0})
+    with pytest.raises(ModelError):
+        ActuatorVariant("x", "", {"knees": 0.0})
 
 
 def test_variant_scales_actuator_and_joint_force_ranges() -> None:
