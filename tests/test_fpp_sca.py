@@ -1,0 +1,160 @@
+"""The FPP-SCA planner (Section 4) on the built-in scenarios, judged by the oracle."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mcwalk.controller.balance import check_balance, point_in_polygon, projected_zmp
+from mcwalk.controller.fpp_sca import FppScaOptions, FppScaPlanner
+from mcwalk.controller.horizon import Horizon, full_horizon
+from mcwalk.controller.plan import Plan, WarmStart
+from mcwalk.controller.planner import make_planner
+from mcwalk.controller.scenario import load_scenario
+from mcwalk.errors import InfeasibleError, InputError, SolverError
+
+DATA = Path(__file__).parent / "data"
+PAPER_SCENARIOS = ("walk", "walk-hand", "stairs-hand")
+
+
+@pytest.fixture(scope="module")
+def plans() -> dict[str, tuple[Horizon, Plan]]:
+    out = {}
+    for name in (*PAPER_SCENARIOS, str(DATA / "walk-hand-z075.toml")):
+        horizon = full_horizon(load_scenario(name))
+        out[name] = (horizon, make_planner("fpp-sca").solve(horizon))
+    return out
+
+
+@pytest.mark.parametrize("name", PAPER_SCENARIOS)
+def test_balanced_within_five_successions(plans: dict[str, tuple[Horizon, Plan]],
+                                          name: str) -> None:
+    horizon, plan = plans[name]
+    stats = plan.stats
+    assert stats.planner == "fpp-sca" and stats.feasible
+    assert 1 <= stats.qp_solves <= 5
+    assert len(stats.objective_history) == len(stats.slack_history) == stats.qp_solves
+    assert stats.iterations > stats.qp_solves
+    assert 0.0 <= stats.max_slack < 1e-6  # the l1 penalty drives the slack to zero
+    check = check_balance(plan.com, plan.com_acc, horizon.contacts.points,
+                          horizon.contacts.active, horizon.mass, horizon.gravity)
+    assert np.all(check.residual[1:] < 0.01 * check.weight)
+    assert plan.com.shape == plan.com_vel.shape == plan.com_acc.shape == (46, 3)
+    assert plan.jerk is not None and plan.jerk.shape == (45, 3)
+    np.testing.assert_allclose(plan.com[0], horizon.com_position)
+    # The plan's states follow the constant-jerk dynamics (exact discretization).
+    dt = horizon.dt
+    predicted = (plan.com[:-1] + dt * plan.com_vel[:-1] + dt**2 / 2 * plan.com_acc[:-1]
+                 + dt**3 / 6 * plan.jerk)
+    np.testing.assert_allclose(plan.com[1:], predicted, atol=1e-7)
+    # J2 decreases from succession to succession (up to the solver's tolerance).
+    history = np.array(stats.objective_history)
+    assert np.all(np.diff(history) <= 1e-6 * history[0])
+
+
+def test_walk_projected_zmp_in_stance_foot(plans: dict[str, tuple[Horizon, Plan]]) -> None:
+    horizon, plan = plans["walk"]
+    zmp = projected_zmp(plan.com, plan.com_acc, horizon.gravity, 0.0)
+    contacts = horizon.contacts
+    single = 0
+    for i in range(1, horizon.num_steps + 1):
+        feet = np.unique(contacts.contact_of_point[contacts.active[i]])
+        if feet.size != 1:
+            continue
+        single += 1
+        vertices = contacts.points[i, contacts.contact_of_point == feet[0]]
+        assert point_in_polygon(zmp[i, :2], vertices[:, :2], margin=1e-5), i
+    assert single >= 15
+
+
+def test_height_converges_from_075_to_reference(
+        plans: dict[str, tuple[Horizon, Plan]]) -> None:
+    """Fig. 7: starting at z0 = 0.75 m, the CoM settles at the 0.6 m reference height."""
+    horizon, plan = plans[str(DATA / "walk-hand-z075.toml")]
+    z = plan.com[:, 2]
+    assert z[0] == pytest.approx(0.75)
+    assert plan.stats.feasible and plan.stats.qp_solves <= 5
+    assert abs(z[15] - 0.6) < 0.01  # within 1.5 s
+    assert np.all(np.abs(z[15:] - 0.6) < 0.01)
+    assert np.all(np.diff(z[:8]) < 0)  # it goes down, not around
+
+
+def test_stairs_track_06_above_the_steps(plans: dict[str, tuple[Horizon, Plan]]) -> None:
+    """Fig. 8: the CoM tracks 0.6 m above the step surface while climbing 0.3 m."""
+    horizon, plan = plans["stairs-hand"]
+    above = plan.com[:, 2] - horizon.contacts.support_height
+    assert np.all(np.abs(above - 0.6) < 0.05)
+    assert np.sqrt(np.mean((above - 0.6) ** 2)) < 0.025
+    assert plan.com[-1, 2] == pytest.approx(0.9, abs=0.01)
+
+
+def test_squared_slack_leaves_a_residue_l1_does_not() -> None:
+    horizon = full_horizon(load_scenario("walk"))
+    squared = FppScaPlanner(FppScaOptions(slack_penalty="squared")).solve(horizon)
+    exact = FppScaPlanner(FppScaOptions(slack_penalty="l1")).solve(horizon)
+    assert exact.stats.max_slack < 1e-9 < squared.stats.max_slack < 1e-4
+    assert squared.stats.extra["balance_residual_max_rel"] < 0.01
+
+
+def test_warm_start_from_own_solution_converges_at_once(
+        plans: dict[str, tuple[Horizon, Plan]]) -> None:
+    horizon, plan = plans["walk-hand"]
+    again = make_planner("fpp-sca").solve(horizon, WarmStart(jerk=plan.jerk))
+    assert again.stats.qp_solves == 2
+    assert again.stats.objective_history[-1] == pytest.approx(
+        plan.stats.objective_history[-1], rel=1e-3)
+
+
+def test_jump_flight_is_ballistic() -> None:
+    horizon = full_horizon(load_scenario("jump"))
+    plan = make_planner("fpp-sca").solve(horizon)
+    flight = ~horizon.contacts.active.any(axis=1)
+    assert flight.sum() >= 4
+    np.testing.assert_allclose(plan.com_acc[flight], np.tile(horizon.gravity, (flight.sum(), 1)),
+                               atol=1e-6)
+    assert plan.stats.feasible
+
+
+def test_unreachable_acceleration_bound_is_infeasible() -> None:
+    """a_max = 0.05 m/s^2: the CoM cannot reach the stance foot before the first step."""
+    horizon = replace(full_horizon(load_scenario("walk")), a_max=0.05)
+    with pytest.raises(InfeasibleError) as info:
+        make_planner("fpp-sca").solve(horizon)
+    err = info.value
+    assert min(err.steps) == 6  # the first single-support instant, t = 0.6 s
+    assert len(err.violations) == len(err.steps) and max(err.violations) > 0.01 * 36.66 * 9.81
+    assert "steps" in str(err) and "% of M|g|" in str(err)
+
+
+def test_contacts_that_cannot_hold_the_robot_are_infeasible() -> None:
+    """The stance foot of the first step moved 3 m sideways: no cone can hold the CoM.
+
+    (At 1 m the planner still finds a balanced, if acrobatic, motion with a_max = 5.)
+    """
+    horizon = full_horizon(load_scenario("walk"))
+    points = horizon.contacts.points.copy()
+    points[6:12, :, 1] -= 3.0
+    contacts = replace(horizon.contacts, points=points)
+    with pytest.raises(InfeasibleError) as info:
+        make_planner("fpp-sca").solve(replace(horizon, contacts=contacts))
+    assert info.value.steps == list(range(6, 12))
+    assert min(info.value.violations) > 0.01 * 36.66 * 9.81
+
+
+def test_unknown_option_is_named() -> None:
+    with pytest.raises(InputError, match="'lambda'"):
+        FppScaOptions.from_mapping({"lambda": 1e4})
+    with pytest.raises(InputError, match="slack_penalty"):
+        FppScaOptions.from_mapping({"slack_penalty": "l2"})
+    assert FppScaOptions.from_mapping({"max_successions": 3}).max_successions == 3
+
+
+def test_solver_status_is_checked() -> None:
+    horizon = full_horizon(load_scenario("walk"))
+    planner = FppScaPlanner(FppScaOptions(clarabel_settings={"max_iter": 2}))
+    with pytest.raises(SolverError) as info:
+        planner.solve(horizon)
+    assert info.value.solver == "clarabel" and info.value.status == "MaxIterations"
