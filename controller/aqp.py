@@ -78,9 +78,10 @@ class AqpOptions:
 
 def accelerations(com: FloatArray, com_velocity0: FloatArray, dt: float) -> FloatArray:
     """Finite-difference accelerations (6)-(7) at ``i = 0..K-1``, in [m/s^2], (K, 3)."""
-    vel = np.diff(com, axis=0) / dt  # xd_1..xd_K
-    vel = np.vstack([com_velocity0, vel])  # xd_0..xd_K
-    return np.diff(vel, axis=0) / dt
+    acc = np.empty((com.shape[0] - 1, 3))
+    acc[0] = ((com[1] - com[0]) / dt - com_velocity0) / dt
+    acc[1:] = (com[2:] - 2.0 * com[1:-1] + com[:-2]) / dt**2
+    return acc
 
 
 def objective_j1(horizon: Horizon, com: FloatArray, alpha: FloatArray) -> float:
@@ -92,16 +93,20 @@ def _step_residuals(horizon: Horizon, com: FloatArray, alpha: FloatArray) -> Flo
     """``||eps_i||`` of (9) at ``i = 0..K-1``, in [N]."""
     k = horizon.num_steps
     acc = accelerations(com, horizon.com_velocity, horizon.dt)
-    w = horizon.contacts.points[:k] - com[:k, None, :]
-    force = np.einsum("tn,tnk->tk", np.where(horizon.contacts.active[:k], alpha[:k], 0.0), w)
-    return np.linalg.norm(horizon.mass * (horizon.gravity - acc) - force, axis=1)
+    al = np.where(horizon.contacts.active[:k], alpha[:k], 0.0)
+    # sum_j alpha_j (c_j - x) = sum_j alpha_j c_j - (sum_j alpha_j) x
+    force = np.einsum("tn,tnk->tk", al, horizon.contacts.points[:k])
+    force -= al.sum(axis=1)[:, None] * com[:k]
+    eps = horizon.mass * (horizon.gravity - acc) - force
+    return np.sqrt(np.einsum("tk,tk->t", eps, eps))
 
 
-def alpha_step(horizon: Horizon, com: FloatArray) -> FloatArray:
+def alpha_step(horizon: Horizon, com: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Optimal multipliers for a fixed CoM trajectory: one NNLS per step, batched.
 
     Returns:
-        ``alpha``, shape (K+1, N); the row ``K`` is the oracle's (no acceleration there).
+        ``alpha``, shape (K+1, N) (row ``K`` is 0: (7) defines no acceleration there), and
+        the per-step residuals ``||eps_i||``, in [N], shape (K,).
     """
     k = horizon.num_steps
     acc = accelerations(com, horizon.com_velocity, horizon.dt)
@@ -110,7 +115,7 @@ def alpha_step(horizon: Horizon, com: FloatArray) -> FloatArray:
     sol = nnls3(w, b, horizon.contacts.active[:k])
     alpha = np.zeros((k + 1, horizon.contacts.num_points))
     alpha[:k] = sol.x
-    return alpha
+    return alpha, sol.residual
 
 
 def straight_line(horizon: Horizon) -> FloatArray:
@@ -166,11 +171,12 @@ class AqpPlanner:
         alpha = np.zeros((k + 1, horizon.contacts.num_points))
         for q in range(self.options.num_qps):
             if q % 2 == 0:
-                alpha = alpha_step(horizon, com)
+                alpha, residual = alpha_step(horizon, com)
+                history.append(float(residual @ residual))
             else:
                 com, iters = xstep.solve(horizon, alpha, com)
                 iterations += iters
-            history.append(objective_j1(horizon, com, alpha))
+                history.append(objective_j1(horizon, com, alpha))
         acc = np.vstack([accelerations(com, horizon.com_velocity, horizon.dt),
                          np.full((1, 3), np.nan)])
         acc[k] = acc[k - 1]  # no acceleration at t_K in (7): repeat, flagged in acc_defined
@@ -178,8 +184,8 @@ class AqpPlanner:
         # The multipliers that go with the returned trajectory: one more alpha-step (about
         # 50 us). Its per-step residual is the balance residual of (5) at the solution.
         contacts = horizon.contacts
-        alpha = alpha_step(horizon, com)
-        residual = _step_residuals(horizon, com, alpha)
+        if self.options.num_qps % 2 == 0:  # the last subproblem was an x-step
+            alpha, residual = alpha_step(horizon, com)
         weight = horizon.mass * float(np.linalg.norm(horizon.gravity))
         feasible = bool(np.all(residual <= self.options.feasibility_tolerance * weight))
         alpha = np.where(contacts.active, alpha, 0.0)

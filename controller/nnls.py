@@ -117,7 +117,7 @@ def _solve_one(v: FloatArray, b: FloatArray, cols: NDArray[np.int64], x: FloatAr
 
 @njit(cache=True)  # type: ignore[untyped-decorator]
 def _solve_all(w: FloatArray, b: FloatArray, mask: BoolArray, x: FloatArray,
-               size: NDArray[np.int64]) -> None:
+               size: NDArray[np.int64], residual: FloatArray) -> None:
     num_t, _, n = w.shape
     v = np.empty((n, 3))
     cols = np.empty(n, dtype=np.int64)
@@ -129,6 +129,12 @@ def _solve_all(w: FloatArray, b: FloatArray, mask: BoolArray, x: FloatArray,
                 cols[m] = c
                 m += 1
         size[t] = _solve_one(v, b[t], cols[:m], x[t])
+        r0, r1, r2 = b[t, 0], b[t, 1], b[t, 2]
+        for c in range(n):
+            r0 -= w[t, 0, c] * x[t, c]
+            r1 -= w[t, 1, c] * x[t, c]
+            r2 -= w[t, 2, c] * x[t, c]
+        residual[t] = np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
 
 
 def nnls3(w: FloatArray, b: FloatArray, mask: BoolArray) -> BatchedNnlsResult:
@@ -150,6 +156,6 @@ def nnls3(w: FloatArray, b: FloatArray, mask: BoolArray) -> BatchedNnlsResult:
     num_t, _, n = w.shape
     x = np.zeros((num_t, n))
     size = np.zeros(num_t, dtype=np.int64)
-    _solve_all(w, b, mask, x, size)
-    residual = np.linalg.norm(b - np.einsum("tmn,tn->tm", w, x), axis=1)
+    residual = np.zeros(num_t)
+    _solve_all(w, b, mask, x, size, residual)
     return BatchedNnlsResult(x=x, residual=residual, support_size=size)

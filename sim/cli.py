@@ -134,7 +134,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def cmd_model_build(args: argparse.Namespace) -> int:
     """Write DIR/scene.xml for a scenario's world and print its path last."""
-    from mcwalk.models import cli_build  # type: ignore[attr-defined]
+    from mcwalk.models import cli_build
 
     path = cli_build(args.scenario, Path(args.out) if args.out else None)
     print(path)

@@ -1,0 +1,118 @@
+"""``mcwalk bench``: speed measured in one process, reported as medians and ratios.
+
+Speed targets are met here, never in timed unit tests: the machines are shared and noisy,
+so what counts is the ratio of two measurements taken in the same run.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from typing import Any
+
+import numpy as np
+
+from mcwalk.controller.aqp import AqpOptions, AqpPlanner
+from mcwalk.controller.horizon import full_horizon
+from mcwalk.controller.plan import Plan
+from mcwalk.controller.receding import shift_warm_start, sub_horizon
+from mcwalk.controller.scenario import load_scenario
+
+RECEDING_K = 16
+
+
+def _percentiles(values_ms: list[float]) -> dict[str, float]:
+    v = np.asarray(values_ms)
+    return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)),
+            "max": float(v.max()), "n": int(v.size)}
+
+
+def _progress(enabled: bool, text: str) -> None:
+    if enabled:
+        import sys
+
+        print(f"[bench] {text}", file=sys.stderr, flush=True)
+
+
+def receding_updates(scenario_name: str, full: Plan, planner: Any, k: int = RECEDING_K,
+                     rounds: int = 5) -> list[float]:
+    """Time K-step updates along a full-horizon plan, warm-started by shifting.
+
+    Each update starts from the full plan's state at ``t_i`` and aims at its position at
+    ``t_{i+K}``, as an MPC would that tracks it; the warm start is the previous update's
+    plan shifted by one step. Returns the solve times in [ms].
+    """
+    scenario = load_scenario(scenario_name)
+    times: list[float] = []
+    last = full.num_steps - k
+    for _ in range(rounds):
+        previous: Plan | None = None
+        for i in range(last + 1):
+            h = sub_horizon(scenario, float(full.times[i]), k, full.com[i], full.com_vel[i],
+                            full.com[i + k], com_acceleration=full.com_acc[i])
+            warm = None if previous is None else shift_warm_start(previous, h.times)
+            start = time.perf_counter()
+            previous = planner.solve(h, warm)
+            times.append((time.perf_counter() - start) * 1e3)
+    return times
+
+
+def bench_aqp(repeats: int, progress: bool) -> dict[str, Any]:
+    """AQP (4 QPs) against IPOPT on (8), full horizon, and K = 16 receding updates."""
+    from mcwalk.controller.ipopt_aqp import IpoptAqpBaseline
+
+    out: dict[str, Any] = {}
+    for name in ("walk", "walk-hand"):
+        _progress(progress, f"aqp full horizon on {name}")
+        h = full_horizon(load_scenario(name))
+        planner = AqpPlanner(AqpOptions(num_qps=4))
+        plan = planner.solve(h)  # sets OSQP up
+        aqp_ms = [planner.solve(h).stats.solve_ms for _ in range(repeats)]
+        j1 = plan.stats.objective_history[-1]
+        _progress(progress, f"ipopt on (8) for {name}")
+        baseline = IpoptAqpBaseline(h)
+        converged = [baseline.solve() for _ in range(max(1, repeats // 2))]
+        reach_ms, reach_iter, reached = baseline.time_to_reach(j1, repeats=repeats)
+        aqp_med = float(np.median(aqp_ms))
+        out[name] = {
+            "aqp_ms_median": aqp_med,
+            "aqp_j1_history": list(plan.stats.objective_history),
+            "aqp_com_z_min": float(plan.com[:, 2].min()),
+            "ipopt_ms_to_reach_aqp_j1": reach_ms,
+            "ipopt_iterations_to_reach": reach_iter,
+            "ipopt_reached_aqp_j1": reached,
+            "ipopt_ms_to_converge_median": float(np.median([r.solve_ms for r in converged])),
+            "ipopt_status": converged[0].status,
+            "ipopt_iterations": converged[0].iterations,
+            "ipopt_j1_final": converged[0].objective,
+            "ipopt_com_z_min": float(converged[0].com[:, 2].min()),
+            "ratio_ipopt_over_aqp": reach_ms / aqp_med,
+        }
+        _progress(progress, f"aqp receding K={RECEDING_K} on {name}")
+        times = receding_updates(name, plan, AqpPlanner(AqpOptions(num_qps=4)),
+                                 rounds=max(1, repeats // 2))
+        out[name]["receding_k16_ms"] = _percentiles(times[5:])  # after JIT/setup warm-up
+    return out
+
+
+def bench_planner(repeats: int = 7, progress: bool = True) -> dict[str, Any]:
+    """Every planner benchmark; FPP-SCA's when its module is present."""
+    result: dict[str, Any] = {
+        "machine": {"python": platform.python_version(), "processor": platform.machine()},
+        "aqp": bench_aqp(repeats, progress),
+    }
+    try:
+        from mcwalk.sim.bench_fpp import fpp_benchmark
+    except ImportError:
+        result["fpp_sca"] = None
+    else:
+        _progress(progress, "fpp-sca")
+        result["fpp_sca"] = fpp_benchmark(repeats=max(3, repeats // 2))
+    return result
+
+
+def bench_loop(progress: bool = True) -> dict[str, Any]:
+    """The closed-loop benchmark (not implemented until the closed loop lands)."""
+    from mcwalk.errors import InputError
+
+    raise InputError("'mcwalk bench loop' needs the closed loop, which is not implemented yet")
