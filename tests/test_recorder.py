@@ -1,0 +1,228 @@
+"""The MCAP recorder, the truncation-tolerant reader, repair, and signal handling."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import foxglove
+import pytest
+from mcap.reader import make_reader
+
+from mcwalk.errors import InputError, LogError
+from mcwalk.sim import log_topics as topics
+from mcwalk.sim.log_reader import read_log
+from mcwalk.sim.log_repair import repair
+from mcwalk.sim.recorder import Recorder
+from mcwalk.sim.recorder_bench import (
+    CONTROL_DT,
+    MINIMAL_MJCF,
+    make_tick,
+    synthetic_recorder,
+    write_synthetic_run,
+    write_tick,
+)
+
+N_TICKS = 50
+MPC_EVERY = 5
+PER_TICK = (topics.TF, topics.JOINT_STATES, topics.QPOS, topics.COM_MEASURED,
+            topics.COM_REFERENCE, topics.ZMP, topics.CONTACTS, topics.BALANCE, topics.IK)
+
+# A fake loop in a child process: prints the tick index after each flush, then sleeps.
+PRODUCER = textwrap.dedent("""
+    import sys, time
+    from mcwalk.sim.recorder_bench import synthetic_recorder, write_synthetic_run
+    from mcwalk.sim.recorder_signals import install_signal_handlers
+
+    def on_flush(k):
+        print(k, flush=True)
+        time.sleep(0.005)
+
+    with synthetic_recorder(sys.argv[1]) as rec, install_signal_handlers(rec):
+        write_synthetic_run(rec, 10**6, on_flush=on_flush)
+""")
+
+
+@pytest.fixture(scope="module")
+def log_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("log") / "run.mcap"
+    with synthetic_recorder(path) as rec:
+        write_synthetic_run(rec, N_TICKS, mpc_every=MPC_EVERY)
+    return path
+
+
+def test_round_trip_with_the_plain_mcap_reader(log_path: Path) -> None:
+    with log_path.open("rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None
+        schema_of = {c.topic: summary.schemas[c.schema_id].name
+                     for c in summary.channels.values()}
+        assert schema_of[topics.TF] == "foxglove.FrameTransforms"
+        assert schema_of[topics.SCENE] == "foxglove.SceneUpdate"
+        for topic, (name, _) in topics.JSON_SCHEMAS.items():
+            assert schema_of[topic] == name
+        counts: dict[str, int] = {}
+        last_time: dict[str, int] = {}
+        for _, channel, message in reader.iter_messages(log_time_order=False):
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            assert message.log_time >= last_time.get(channel.topic, 0), channel.topic
+            last_time[channel.topic] = message.log_time
+            if channel.message_encoding == "json":
+                assert json.loads(message.data)["t"] * 1e9 == pytest.approx(message.log_time)
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        attachments = {a.name: a.data for a in reader.iter_attachments()}
+    n_mpc = len(range(0, N_TICKS, MPC_EVERY))
+    for topic in PER_TICK:
+        assert counts[topic] == N_TICKS, topic
+    assert counts[topics.MPC] == counts[topics.COM_PLAN] == n_mpc
+    assert counts[topics.SCENE] == N_TICKS + n_mpc  # contacts + one CoM-plan update each
+    assert counts[topics.STATUS] == counts[topics.SUMMARY] == 1
+    assert last_time[topics.TF] == round((N_TICKS - 1) * CONTROL_DT * 1e9)
+    run = metadata[topics.METADATA_NAME]
+    assert (run["scenario"], run["planner"], run["seed"]) == ("synthetic", "aqp", "0")
+    assert run["version.mcap"] and run["version.foxglove-sdk"] and run["git_revision"]
+    assert attachments["model.xml"] == MINIMAL_MJCF
+    assert attachments["scenario.toml"].startswith(b"name")
+
+
+def test_read_log_agrees_with_the_indexed_reader(log_path: Path) -> None:
+    log = read_log(log_path)
+    with log_path.open("rb") as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert not log.truncated
+    assert log.recovered_messages == summary.statistics.message_count
+    assert log.bytes_read == log.file_size == log_path.stat().st_size
+    assert log.run["planner"] == "aqp"
+    assert log.attachments["model.xml"] == MINIMAL_MJCF
+    com = log.topic(topics.COM_MEASURED).vectors("position")
+    assert com.shape == (N_TICKS, 3)
+    assert com[-1] == pytest.approx(make_tick(N_TICKS - 1).com)
+    assert log.topic(topics.MPC).values("solve_ms")[1] == pytest.approx(3.0 + MPC_EVERY % 7)
+    assert len(log.topic("/absent")) == 0
+
+
+def test_flush_puts_the_messages_on_disk(tmp_path: Path) -> None:
+    path = tmp_path / "open.mcap"
+    probe = ("import sys; from mcwalk.sim.log_reader import read_log; d = read_log(sys.argv[1]);"
+             "print(d.truncated, len(d.topic('/tf')), len(d.topic('/mpc')))")
+    with synthetic_recorder(path) as rec:
+        for k in range(12):
+            write_tick(rec, make_tick(k), mpc_every=MPC_EVERY)  # flushes at k = 0, 5, 10
+        # Read by another process while this one still holds the file open.
+        out = subprocess.run([sys.executable, "-c", probe, str(path)], capture_output=True,
+                             text=True, check=True, timeout=60).stdout.split()
+    assert out == ["True", "11", "3"]
+
+
+def _run_producer(path: Path, flushes: int) -> tuple[subprocess.Popen[str], int]:
+    """Start the fake loop and wait until it has flushed ``flushes`` times."""
+    proc = subprocess.Popen([sys.executable, "-c", PRODUCER, str(path)],
+                            stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    last = -1
+    for _ in range(flushes):
+        line = proc.stdout.readline()
+        if not line:
+            proc.kill()
+            pytest.fail(f"producer exited early with {proc.wait()}")
+        last = int(line)
+    return proc, last
+
+
+def test_sigkill_mid_run_then_read_and_repair(tmp_path: Path) -> None:
+    path = tmp_path / "killed.mcap"
+    proc, last_flushed_tick = _run_producer(path, flushes=20)
+    proc.send_signal(signal.SIGKILL)
+    assert proc.wait(timeout=30) == -signal.SIGKILL
+    with path.open("rb") as stream, pytest.raises(Exception):  # noqa: B017
+        make_reader(stream).get_summary()  # the indexed reader needs the footer
+
+    log = read_log(path)
+    assert log.truncated
+    mpc_times = log.topic(topics.MPC).times
+    assert mpc_times[-1] >= last_flushed_tick * CONTROL_DT - 1e-9
+    n_ticks = len(log.topic(topics.TF))
+    assert n_ticks >= last_flushed_tick + 1
+    assert n_ticks % MPC_EVERY == 1  # every flush ends right after an MPC tick
+    for topic in PER_TICK:
+        assert len(log.topic(topic)) == n_ticks, topic
+    assert log.recovered_messages > 0 and log.bytes_read <= log.file_size
+
+    result = repair(path, tmp_path / "repaired.mcap")
+    assert result.input_truncated and result.messages == log.recovered_messages
+    with result.path_out.open("rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count == log.recovered_messages
+        assert {a.name for a in reader.iter_attachments()} == {"model.xml", "scenario.toml"}
+        assert sum(1 for _ in reader.iter_messages(topics=[topics.MPC])) == len(mpc_times)
+    repaired = read_log(result.path_out)
+    assert not repaired.truncated
+    assert repaired.run == log.run
+
+
+@pytest.mark.parametrize(("sig", "status"), [(signal.SIGTERM, -signal.SIGTERM),
+                                              (signal.SIGINT, -signal.SIGINT)])
+def test_signal_closes_the_file_properly(tmp_path: Path, sig: int, status: int) -> None:
+    path = tmp_path / "stopped.mcap"
+    proc, last_flushed_tick = _run_producer(path, flushes=5)
+    proc.send_signal(sig)
+    assert proc.wait(timeout=30) == status
+    log = read_log(path)
+    assert not log.truncated
+    assert len(log.topic(topics.TF)) >= last_flushed_tick + 1
+    with path.open("rb") as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == log.recovered_messages
+
+
+def test_unreadable_logs_raise_log_error(tmp_path: Path) -> None:
+    text = tmp_path / "notes.mcap"
+    text.write_text("hello, not a log\n")
+    empty = tmp_path / "empty.mcap"
+    empty.touch()
+    bare = tmp_path / "bare.mcap"
+    context = foxglove.Context()
+    writer = foxglove.open_mcap(bare, context=context)
+    foxglove.Channel("/x", context=context).log({"a": 1}, log_time=0)
+    writer.close()
+    cases = {text: "not an MCAP file", empty: "empty file", bare: "model.xml, scenario.toml",
+             tmp_path / "missing.mcap": "cannot read"}
+    for path, words in cases.items():
+        with pytest.raises(LogError, match=words) as info:
+            read_log(path)
+        assert isinstance(info.value, InputError)  # the CLI's exit code 2
+        assert "\n" not in str(info.value)
+    assert read_log(bare, require_attachments=False).recovered_messages == 1
+
+
+def test_recorder_rejects_misuse(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="scenario.toml"):
+        Recorder(tmp_path / "a.mcap", {}, {"model.xml": b""})
+    rec = synthetic_recorder(tmp_path / "b.mcap")
+    with pytest.raises(ValueError, match="lacks iterations"):
+        rec.mpc(0.0, {"status": "solved", "solve_ms": 1.0, "objective": 0.0,
+                      "max_slack": 0.0, "failures": 0})
+    with pytest.raises(ValueError, match="finite"):
+        rec.zmp(float("nan"), [0.0, 0.0, 0.0])
+    rec.close()
+    rec.close()  # idempotent
+    with pytest.raises(ValueError, match="closed"):
+        rec.zmp(0.0, [0.0, 0.0, 0.0])
+
+
+def test_non_finite_values_are_written_as_null(tmp_path: Path) -> None:
+    path = tmp_path / "nan.mcap"
+    with synthetic_recorder(path) as rec:
+        rec.mpc(0.0, {"status": "failed", "iterations": 0, "solve_ms": 1.0,
+                      "objective": float("nan"), "max_slack": 0.0, "failures": 1})
+    message = read_log(path).topic(topics.MPC).messages[0]
+    assert message["objective"] is None and message["status"] == "failed"
