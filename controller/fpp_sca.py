@@ -21,6 +21,7 @@ from mcwalk.controller.contact_plan import FloatArray
 from mcwalk.controller.fpp_sca_balance import (
     HorizonFacets,
     horizon_facets,
+    horizon_generators,
     quadratic_forms,
     restrict,
 )
@@ -111,10 +112,12 @@ class FppScaPlanner:
         slack_hist: list[float] = []
         ms_hist: list[float] = []
         iterations, rebuilds, slack = 0, 0, np.zeros(0)
-        facets = horizon_facets(horizon, states[:, :3], choice)
+        generators = horizon_generators(horizon, choice)
+        facets = HorizonFacets(step=np.zeros(0, dtype=np.int64), point_a=np.zeros((0, 3)),
+                               point_b=np.zeros((0, 3)))
         for _ in range(o.max_successions):
             tick = time.perf_counter()
-            facets = horizon_facets(horizon, states[:, :3], choice)
+            facets = horizon_facets(horizon, states[:, :3], choice, generators)
             around, scale = linearization(facets, states)
             forms = quadratic_forms(facets.point_a, facets.point_b, g)
             problem = build_succession(static, weights, facets.step,

@@ -185,8 +185,27 @@ class HorizonFacets:
         return int(self.step.size)
 
 
+def horizon_generators(horizon: Horizon, choice: GeneratorChoice = "paper"
+                       ) -> dict[int, list[tuple[int, FloatArray]]]:
+    """The cone generators' contact points of every step ``1..K``, grouped by their count.
+
+    They depend on the contacts only, so a planner computes them once per horizon.
+
+    Returns:
+        ``{n: [(step, points (n, 3)), ...]}`` over the steps with ``n > 0`` points.
+    """
+    groups: dict[int, list[tuple[int, FloatArray]]] = {}
+    for i in range(1, horizon.num_steps + 1):
+        points = balance_generators(horizon.contacts, i, choice)
+        if points.shape[0] > 0:
+            groups.setdefault(points.shape[0], []).append((i, points))
+    return groups
+
+
 def horizon_facets(horizon: Horizon, positions: FloatArray,
-                   choice: GeneratorChoice = "paper") -> HorizonFacets:
+                   choice: GeneratorChoice = "paper",
+                   generators: dict[int, list[tuple[int, FloatArray]]] | None = None
+                   ) -> HorizonFacets:
     """Enumerate the facets of every step's cone at the CoM positions ``positions``.
 
     Steps in flight (no contact) have no facet (the planner imposes ``a = g`` there);
@@ -196,16 +215,13 @@ def horizon_facets(horizon: Horizon, positions: FloatArray,
         horizon: The horizon (its contacts).
         positions: The linearization point's CoM positions, in [m], shape (K+1, 3).
         choice: Which contact points generate the cone (see :func:`balance_generators`).
+        generators: :func:`horizon_generators` of ``horizon`` and ``choice``, if known.
 
     Raises:
         InputError: The active contacts of a step span a cone of dimension < 3 (e.g. a
             single point contact), which triple products (12) cannot describe.
     """
-    groups: dict[int, list[tuple[int, FloatArray]]] = {}
-    for i in range(1, horizon.num_steps + 1):
-        points = balance_generators(horizon.contacts, i, choice)
-        if points.shape[0] > 0:
-            groups.setdefault(points.shape[0], []).append((i, points))
+    groups = horizon_generators(horizon, choice) if generators is None else generators
     steps, first, second = [], [], []
     for members in groups.values():
         gens = np.stack([pts - positions[i] for i, pts in members])

@@ -273,8 +273,8 @@ def build_succession(static: StaticRows, weights: ProblemWeights, facet_step: ND
     slack_rows = n_eq + n_ineq_static + np.arange(num_f)
     # One 4-row second-order cone per facet, on u = (p_i, a_i) and s_f.
     first = n_eq + n_ineq_static + num_f + 4 * np.arange(num_f)
-    u_cols = np.stack([np.array([state_column(int(i), k) for k in (0, 1, 2, 6, 7, 8)])
-                       for i in facet_step]) if num_f else np.zeros((0, 6), dtype=np.int64)
+    u_cols = 9 * (np.asarray(facet_step, dtype=np.int64)[:, None] - 1) + np.array(
+        [0, 1, 2, 6, 7, 8])
     half_slope = 0.5 * restriction.slope
     soc_rows = np.concatenate([
         np.repeat(first, 6), np.repeat(first, 1), np.repeat(first + 1, 6),

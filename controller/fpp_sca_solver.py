@@ -67,6 +67,9 @@ class ClarabelWorkspace:
         settings.verbose = False
         settings.presolve_enable = False
         settings.input_sparse_dropzeros = False
+        # Iterative refinement of the KKT solves costs a third of each succession here and
+        # changes no status on the built-in scenarios; every status is checked anyway.
+        settings.iterative_refinement_enable = False
         for name, value in self._settings.items():
             setattr(settings, name, value)
         return settings

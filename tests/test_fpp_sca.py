@@ -158,3 +158,21 @@ def test_solver_status_is_checked() -> None:
     with pytest.raises(SolverError) as info:
         planner.solve(horizon)
     assert info.value.solver == "clarabel" and info.value.status == "MaxIterations"
+
+
+def test_receding_horizon_update_from_the_full_plan(
+        plans: dict[str, tuple[Horizon, Plan]]) -> None:
+    from mcwalk.sim.bench_fpp import receding_horizon, shifted
+
+    full, plan = plans["walk"]
+    scenario = load_scenario("walk")
+    planner = make_planner("fpp-sca")
+    first = planner.solve(receding_horizon(scenario, plan, 10, full.mass))
+    assert first.num_steps == 16
+    np.testing.assert_allclose(first.com[0], plan.com[10])
+    assert first.jerk is not None
+    second = planner.solve(receding_horizon(scenario, plan, 11, full.mass),
+                           WarmStart(jerk=shifted(first.jerk)))
+    assert second.stats.feasible and second.stats.qp_solves <= 3
+    # The short horizon retraces the full plan it was cut from.
+    assert np.abs(second.com - plan.com[11:28]).max() < 0.02
