@@ -1,7 +1,7 @@
 """A synthetic producer of realistic recorder traffic, and the recorder's cost per tick.
 
 The tick mirrors what the closed loop logs at its 100 Hz control rate for a Romeo-scale
-humanoid: ``/tf`` with 35 frames, ``/joint_states`` and ``/qpos`` of 31 actuated joints,
+humanoid: ``/tf`` with 35 frames, ``/joint_states`` of 31 joints, ``/qpos``,
 CoM (measured and reference), ZMP, ``/scene`` and ``/contacts`` with 4 contacts, ``/balance``
 and ``/ik``; every ``mpc_every`` ticks an MPC update (``/mpc``, a 40-step ``/com/plan``) and
 a :meth:`~mcwalk.sim.recorder.Recorder.flush`. Tests use it as the fake loop.
@@ -72,7 +72,8 @@ def make_tick(k: int) -> TickInputs:
     """Made-up inputs of control tick ``k``, at ``t = k * CONTROL_DT``.
 
     The base walks forward at 0.2 m/s and sways laterally; the four contact forces carry
-    the weight of a 40 kg robot. The model's ``qpos`` (free joint first) follows the base.
+    the weight of a 40 kg robot. ``qpos`` is that of :data:`MINIMAL_MJCF` (its free joint),
+    so the video replays it.
     """
     t = k * CONTROL_DT
     x, y = 0.2 * t, 0.05 * np.sin(np.pi * t)
@@ -88,7 +89,7 @@ def make_tick(k: int) -> TickInputs:
     times = t + 0.05 * np.arange(PLAN_STEPS + 1)
     return TickInputs(
         k=k, t=t, frames=frames, joint_names=[f"joint_{i}" for i in range(NUM_JOINTS)],
-        joint_positions=q, qpos=np.concatenate([[x, y, 0.8, 1.0, 0.0, 0.0, 0.0], q]),
+        joint_positions=q, qpos=np.array([x, y, 0.8, 1.0, 0.0, 0.0, 0.0]),
         com=np.array([x, y, 0.75]), com_vel=np.array([0.2, 0.05 * np.pi * np.cos(np.pi * t), 0]),
         zmp=np.array([x, 0.5 * y, 0.0]), contact_names=[f"c{i}" for i in range(NUM_CONTACTS)],
         contact_points=points, polygons=[p + footprint for p in points],

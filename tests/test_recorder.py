@@ -7,25 +7,31 @@ import signal
 import subprocess
 import sys
 import textwrap
+from dataclasses import replace
 from pathlib import Path
 
 import foxglove
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 
 from mcwalk.errors import InputError, LogError
 from mcwalk.sim import log_topics as topics
-from mcwalk.sim.log_reader import read_log
+from mcwalk.sim.log_reader import TopicData, read_log
 from mcwalk.sim.log_repair import repair
 from mcwalk.sim.recorder import Recorder
 from mcwalk.sim.recorder_bench import (
     CONTROL_DT,
     MINIMAL_MJCF,
+    bench_recorder,
     make_tick,
     synthetic_recorder,
     write_synthetic_run,
     write_tick,
 )
+from mcwalk.sim.replay import com_tracking_errors, summarize
+from mcwalk.sim.replay_plots import plot_log
+from mcwalk.sim.replay_video import load_model, render_gif, render_video
 
 N_TICKS = 50
 MPC_EVERY = 5
@@ -226,3 +232,76 @@ def test_non_finite_values_are_written_as_null(tmp_path: Path) -> None:
                       "objective": float("nan"), "max_slack": 0.0, "failures": 1})
     message = read_log(path).topic(topics.MPC).messages[0]
     assert message["objective"] is None and message["status"] == "failed"
+
+
+def test_summary_recomputes_the_run_fields(log_path: Path) -> None:
+    summary = summarize(read_log(log_path))
+    n_mpc = len(range(0, N_TICKS, MPC_EVERY))
+    assert summary["mpc_updates"] == n_mpc and summary["mpc_failures"] == 0
+    solve_ms = [3.0 + k % 7 for k in range(0, N_TICKS, MPC_EVERY)]
+    assert summary["mpc_solve_ms"]["max"] == pytest.approx(max(solve_ms))
+    assert summary["mpc_solve_ms"]["p50"] == pytest.approx(float(np.median(solve_ms)))
+    assert summary["sim_time_s"] == pytest.approx((N_TICKS - 1) * CONTROL_DT)
+    assert summary["fell"] is False and summary["fall_reason"] is None
+    # The synthetic plan is the measured path itself: only interpolation error is left.
+    assert 0.0 <= summary["com_tracking_rmse_m"] < 1e-3
+    assert summary["max_angular_momentum_rate"] == pytest.approx(
+        max(abs(0.1 * np.sin(k * CONTROL_DT)) for k in range(N_TICKS)))
+    assert summary["realtime_factor"] == pytest.approx(summary["sim_time_s"] / 1.0)
+    assert "com_tracking_rmse_m" not in summary["from_summary"]
+    assert summary["peak_torque_ratio"] == 0.5
+    json.dumps(summary, allow_nan=False)
+
+
+def test_tracking_error_against_the_current_plan() -> None:
+    measured = TopicData("/com/measured", "", "json", np.array([0, 10**9, 2 * 10**9]),
+                         tuple({"position": {"x": x, "y": 0.0, "z": 0.0}}
+                               for x in (0.0, 1.0, 5.0)))
+    plans = TopicData("/com/plan", "", "json", np.array([0, 2 * 10**9]), (
+        {"times": [0.0, 2.0], "positions": [[0, 0, 0], [4, 0, 0]]},
+        {"times": [2.0, 3.0], "positions": [[2, 0, 0], [3, 0, 0]]}))
+    assert com_tracking_errors(measured, plans) == pytest.approx([0.0, 1.0, 3.0])
+
+
+def test_plots_and_video(log_path: Path, tmp_path: Path) -> None:
+    log = read_log(log_path)
+    written = plot_log(log, tmp_path / "plots")
+    assert [p.name for p in written] == ["com_xy.png", "com_z.png", "contact_forces.png",
+                                         "mpc_solve_ms.png", "balance.png"]
+    assert all(p.stat().st_size > 10_000 for p in written)
+    video = render_video(log, tmp_path / "run.mp4", fps=30, width=160, height=128)
+    assert video.frames == len(np.arange(0.0, (N_TICKS - 1) * CONTROL_DT + 1e-9, 1 / 30))
+    import imageio.v2 as imageio
+
+    frame = imageio.get_reader(video.path).get_data(0)
+    assert frame.shape == (128, 160, 3) and frame.std() > 1.0  # not a blank frame
+    gif = render_gif(log, tmp_path / "run.gif", width=80, height=64)
+    assert gif.size_bytes < 3_000_000
+
+
+def test_video_needs_the_model_assets(log_path: Path, tmp_path: Path) -> None:
+    log = read_log(log_path)
+    mesh_model = MINIMAL_MJCF.replace(b"<worldbody>", b'<asset><mesh file="foot.obj"/></asset>'
+                                      b"<worldbody>")
+    broken = replace(log, attachments={**log.attachments, "model.xml": mesh_model})
+    with pytest.raises(LogError, match="does not load"):
+        load_model(broken, tmp_path)
+    cube = _obj_cube()
+    fixed = replace(broken, attachments={**broken.attachments, "assets/foot.obj": cube})
+    assert load_model(fixed, tmp_path / "ok").nmesh == 1
+    escaping = replace(log, attachments={**log.attachments, "assets/../x.obj": cube})
+    with pytest.raises(LogError, match="outside"):
+        load_model(escaping, tmp_path / "bad")
+
+
+def _obj_cube() -> bytes:
+    corners = [(x, y, z) for x in (0, 0.1) for y in (0, 0.1) for z in (0, 0.1)]
+    faces = [(1, 2, 4), (1, 4, 3), (5, 7, 8), (5, 8, 6), (1, 5, 6), (1, 6, 2),
+             (3, 4, 8), (3, 8, 7), (1, 3, 7), (1, 7, 5), (2, 6, 8), (2, 8, 4)]
+    lines = [f"v {x} {y} {z}" for x, y, z in corners] + [f"f {a} {b} {c}" for a, b, c in faces]
+    return ("\n".join(lines) + "\n").encode()
+
+
+def test_bench_recorder_returns_ms_per_tick() -> None:
+    ms = bench_recorder(20)
+    assert 0.0 < ms < 100.0
