@@ -36,6 +36,9 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Vector3
 
 from mcwalk.sim import log_topics as topics
+from mcwalk.sim.log_json import dumps as _dumps
+from mcwalk.sim.log_json import plain as _plain
+from mcwalk.sim.log_json import vec3 as _vec3
 from mcwalk.sim.log_provenance import media_type, provenance
 from mcwalk.sim.scene_markers import SceneMarkers
 
@@ -49,30 +52,6 @@ def _ns(t: float) -> int:
     if not (math.isfinite(t) and t >= 0.0):
         raise ValueError(f"simulation time must be finite and >= 0, got {t!r} s")
     return int(round(t * 1e9))
-
-
-def _vec3(v: ArrayLike) -> dict[str, float]:
-    c = v.tolist() if isinstance(v, np.ndarray) else v
-    return {"x": float(c[0]), "y": float(c[1]), "z": float(c[2])}
-
-
-def _finite_or_none(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite_or_none(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite_or_none(v) for v in obj]
-    return obj
-
-
-def _dumps(obj: dict[str, Any]) -> bytes:
-    """Compact JSON; NaN and inf become ``null`` (JSON has neither; Foxglove rejects them)."""
-    try:
-        text = json.dumps(obj, allow_nan=False, separators=(",", ":"))
-    except ValueError:
-        text = json.dumps(_finite_or_none(obj), allow_nan=False, separators=(",", ":"))
-    return text.encode()
 
 
 MPC_FIELDS = ("status", "iterations", "solve_ms", "objective", "max_slack", "failures")
@@ -342,16 +321,3 @@ class Recorder:
         self._scene.close()
         for channel in self._json.values():
             channel.close()
-
-
-def _plain(value: Any) -> Any:
-    """NumPy scalars and arrays to JSON-able Python values."""
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, tuple):
-        return [_plain(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    return value

@@ -1,0 +1,49 @@
+"""JSON encoding of the recorder's messages: compact, NaN-free, NumPy-aware."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+
+def vec3(v: Sequence[float] | np.ndarray) -> dict[str, float]:
+    """A 3-vector as the ``{x, y, z}`` object of Foxglove's Vector3 (plots address ``.x``)."""
+    c = v.tolist() if isinstance(v, np.ndarray) else v
+    return {"x": float(c[0]), "y": float(c[1]), "z": float(c[2])}
+
+
+def finite_or_none(obj: Any) -> Any:
+    """``obj`` with every non-finite float replaced by ``None``."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite_or_none(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [finite_or_none(v) for v in obj]
+    return obj
+
+
+def dumps(obj: dict[str, Any]) -> bytes:
+    """Compact JSON; NaN and inf become ``null`` (JSON has neither; Foxglove rejects them)."""
+    try:
+        text = json.dumps(obj, allow_nan=False, separators=(",", ":"))
+    except ValueError:
+        text = json.dumps(finite_or_none(obj), allow_nan=False, separators=(",", ":"))
+    return text.encode()
+
+
+def plain(value: Any) -> Any:
+    """NumPy scalars and arrays to JSON-able Python values."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, tuple):
+        return [plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    return value
