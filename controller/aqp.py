@@ -138,7 +138,7 @@ class AqpPlanner:
 
         self.options = options or AqpOptions()
         self._xstep_type = XStep
-        self._xstep: XStep | None = None
+        self._xsteps: dict[int, XStep] = {}  # one OSQP workspace per horizon length
         # Load the compiled alpha-step now (about 0.5 s once per process, from Numba's
         # cache) rather than inside the first timed solve.
         nnls3(np.ones((1, 3, 1)), np.ones((1, 3)), np.ones((1, 1), dtype=bool))
@@ -155,9 +155,9 @@ class AqpPlanner:
         """
         start = time.perf_counter()
         k = horizon.num_steps
-        if self._xstep is None or self._xstep.num_steps != k:
-            self._xstep = self._xstep_type(k, self.options)
-        xstep = self._xstep
+        if k not in self._xsteps:
+            self._xsteps[k] = self._xstep_type(k, self.options)
+        xstep = self._xsteps[k]
         if warm_start is not None and warm_start.com is not None:
             com = np.array(warm_start.com, dtype=float)
             if com.shape != (k + 1, 3) or not np.isfinite(com).all():

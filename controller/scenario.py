@@ -336,7 +336,28 @@ def builtin_scenarios() -> dict[str, Path]:
     return dict(sorted(out.items()))
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
+def closed_loop_scenarios() -> dict[str, Path]:
+    """Built-in names that have a closed-loop variant, mapped to its ``.toml`` file.
+
+    ``mcwalk run NAME`` uses the variant (values the simulated Romeo can follow, each change
+    stated in the file); ``mcwalk plan NAME`` keeps the paper's values.
+    """
+    folder = resources.files(SCENARIO_PACKAGE).joinpath(SCENARIO_DIR).joinpath("closed_loop")
+    out = {e.name[: -len(".toml")]: Path(str(e)) for e in folder.iterdir()
+           if e.name.endswith(".toml")}
+    return dict(sorted(out.items()))
+
+
+def load_run_scenario(name_or_path: str | Path) -> Scenario:
+    """The scenario ``mcwalk run`` uses: a built-in's closed-loop variant, else as given."""
+    variants = closed_loop_scenarios()
+    text = str(name_or_path)
+    if text in variants:
+        return load_scenario(variants[text], source=f"builtin:closed_loop/{text}")
+    return load_scenario(name_or_path)
+
+
+def load_scenario(name_or_path: str | Path, source: str | None = None) -> Scenario:
     """Load a built-in scenario by name, or a scenario ``.toml`` file by path.
 
     Raises:
@@ -348,7 +369,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if text in builtins:
         path, source = builtins[text], f"builtin:{text}"
     else:
-        path, source = Path(text), text
+        path, source = Path(text), source or text
         if not path.is_file():
             raise UnknownNameError("scenario", text, list(builtins))
     try:

@@ -1,0 +1,136 @@
+"""Foot and hand trajectories from a contact plan: placements, swings, approaches.
+
+A foot is at its placement while its phase is active and swings between two placements:
+it rises to ``lift_height`` above the higher of the two (which clears a step's nose),
+moves horizontally, then descends. A hand has a target only around its phases: it
+approaches a point ``standoff`` off the surface, is commanded ``press_depth`` *into* the
+surface during the phase (so that a position-controlled arm really bears load), then backs
+off; otherwise the IK's posture task holds the arm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mcwalk.controller.contact_plan import (
+    TIME_EPS,
+    Contact,
+    ContactPlan,
+    FloatArray,
+    Phase,
+    rotation_from_normal,
+)
+
+
+def smoothstep(s: float) -> float:
+    """Minimum-jerk profile from 0 to 1 on ``s`` in [0, 1] (clamped outside)."""
+    s = min(max(s, 0.0), 1.0)
+    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+@dataclass(frozen=True)
+class LimbTarget:
+    """Where a limb's contact frame should be.
+
+    Attributes:
+        position: Target position of the contact site in the world, in [m].
+        rotation: ``rotation_site_to_world`` target, shape (3, 3).
+        in_contact: Whether the plan has this contact active now.
+        swing_phase: For a swinging foot, progress in [0, 1]; ``None`` otherwise.
+    """
+
+    position: FloatArray
+    rotation: FloatArray
+    in_contact: bool
+    swing_phase: float | None = None
+
+
+@dataclass(frozen=True)
+class LimbMotionOptions:
+    """Settings of the limb trajectories.
+
+    Attributes:
+        lift_height: Foot clearance above the higher placement during a swing, in [m].
+        hand_radius: Distance from the hand site to the contact surface, in [m].
+        press_depth: How far into the surface the hand is commanded, in [m].
+        standoff: Distance off the surface of the hand's approach point, in [m].
+        approach_time: Time to approach before a hand phase and to back off after, [s].
+    """
+
+    lift_height: float = 0.05
+    hand_radius: float = 0.04
+    press_depth: float = 0.02
+    standoff: float = 0.05
+    approach_time: float = 0.4
+
+
+class LimbMotion:
+    """Targets of every contact's frame over time.
+
+    Args:
+        plan: The contact plan.
+        options: Trajectory settings.
+    """
+
+    def __init__(self, plan: ContactPlan, options: LimbMotionOptions | None = None) -> None:
+        self.plan = plan
+        self.options = options or LimbMotionOptions()
+
+    def target(self, contact: Contact, t: float) -> LimbTarget | None:
+        """The target of ``contact`` at time ``t`` (``None``: no task, e.g. a free hand)."""
+        if contact.kind == "rectangle":
+            return self._foot(contact, t)
+        return self._hand(contact, t)
+
+    def _foot(self, contact: Contact, t: float) -> LimbTarget:
+        duration = self.plan.duration
+        active = contact.active_phase(min(t, duration), duration)
+        if active is not None:
+            return LimbTarget(active.position.copy(), active.rotation, True)
+        before = [p for p in contact.phases if p.end <= t + TIME_EPS]
+        after = [p for p in contact.phases if p.start >= t - TIME_EPS]
+        if not before or not after:
+            phase = (before or after)[-1 if before else 0]
+            return LimbTarget(phase.position.copy(), phase.rotation, False)
+        a, b = before[-1], after[0]
+        s = (t - a.end) / max(b.start - a.end, 1e-9)
+        return LimbTarget(self._swing_position(a, b, s), self._swing_rotation(a, b, s),
+                          False, swing_phase=float(np.clip(s, 0.0, 1.0)))
+
+    def _swing_position(self, a: Phase, b: Phase, s: float) -> FloatArray:
+        """Up in the first 30 % of the swing, across in the middle, down in the last 30 %."""
+        peak = max(a.position[2], b.position[2]) + self.options.lift_height
+        if s < 0.3:
+            z = a.position[2] + (peak - a.position[2]) * smoothstep(s / 0.3)
+        elif s > 0.7:
+            z = peak + (b.position[2] - peak) * smoothstep((s - 0.7) / 0.3)
+        else:
+            z = peak
+        xy = a.position[:2] + (b.position[:2] - a.position[:2]) * smoothstep((s - 0.15) / 0.7)
+        return np.array([xy[0], xy[1], z])
+
+    @staticmethod
+    def _swing_rotation(a: Phase, b: Phase, s: float) -> FloatArray:
+        w = smoothstep(s)
+        normal = (1.0 - w) * a.normal + w * b.normal
+        return rotation_from_normal(normal, (1.0 - w) * a.yaw + w * b.yaw)
+
+    def _hand(self, contact: Contact, t: float) -> LimbTarget | None:
+        o = self.options
+        for phase in contact.phases:
+            if phase.start - o.approach_time <= t <= phase.end + o.approach_time:
+                n = phase.normal / np.linalg.norm(phase.normal)
+                rotation = rotation_from_normal(n, phase.yaw)
+                if phase.start < t < phase.end or (phase.start <= TIME_EPS and t <= phase.end):
+                    depth = o.hand_radius - o.press_depth
+                    return LimbTarget(phase.position + depth * n, rotation, True)
+                if t <= phase.start:  # approaching: from standoff to touching
+                    s = smoothstep((t - phase.start + o.approach_time) / o.approach_time)
+                    off = o.hand_radius + o.standoff * (1.0 - s)
+                else:  # backing off
+                    s = smoothstep((t - phase.end) / o.approach_time)
+                    off = o.hand_radius + o.standoff * s
+                return LimbTarget(phase.position + off * n, rotation, False)
+        return None

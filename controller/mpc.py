@@ -1,0 +1,202 @@
+"""The receding-horizon MPC: a planner re-solved from the measured CoM state at every tick.
+
+At each tick ``t`` (a multiple of the planner's ``dt``) the planner solves the horizon
+``t .. t + K dt`` of the scenario's contact plan, from the measured CoM position and
+velocity (and, for FPP-SCA, the acceleration of the previous plan at ``t``),
+warm-started from the previous plan shifted to the new instants.
+
+The end of a short horizon has no ``x_f`` of its own; it is derived from the contact plan
+through a *guide*: at the first tick the same planner solves the whole scenario from the
+measured state (the paper's full-horizon problem), and each later tick aims at the guide's
+position at ``t + K dt``. The guide is balanced for the whole contact plan, so its states
+are reachable ends for a short horizon (aiming instead at, say, the centroid of the feet
+active at ``t + K dt`` asks for a CoM already over a foot that has just landed). When the
+horizon reaches the scenario's end it shrinks to end there, with the scenario's ``x(T)``,
+so that with ``K`` covering the whole scenario the first tick solves exactly the
+full-horizon problem. After the end, a holding horizon keeps the final position with zero
+terminal velocity.
+
+A tick that fails (a solver error, an infeasible plan, a non-finite result, an overrun of
+its time budget) keeps the previous plan (which is time-indexed, hence already shifted),
+and is counted.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mcwalk.controller.contact_plan import FloatArray
+from mcwalk.controller.horizon import Horizon
+from mcwalk.controller.plan import Plan
+from mcwalk.controller.planner import Planner
+from mcwalk.controller.receding import shift_warm_start, sub_horizon
+from mcwalk.controller.scenario import Scenario
+from mcwalk.controller.trajectory import ComSample, sample_plan
+from mcwalk.errors import InfeasibleError, InputError, SolverError
+
+
+@dataclass(frozen=True)
+class MpcOptions:
+    """Settings of the receding-horizon MPC.
+
+    Attributes:
+        horizon_steps: ``K``, the number of planner steps per horizon.
+        budget_ms: Time budget of one update, in [ms]; an overrun counts as a failure.
+        forced_failures: Test hook: tick indices whose update is declared failed.
+        warm_start: Start each tick from the previous plan shifted (else from the
+            planner's own initial guess: AQP's straight line, FPP-SCA's zero jerk).
+        reject_unbalanced: Count a plan the planner reports unbalanced as a failure and
+            keep the previous one (else use it, and count it in ``unbalanced``).
+    """
+
+    horizon_steps: int = 16
+    warm_start: bool = True
+    reject_unbalanced: bool = True
+    budget_ms: float = 100.0
+    forced_failures: frozenset[int] = field(default_factory=frozenset)
+
+    def __post_init__(self) -> None:
+        if self.horizon_steps < 2:
+            raise InputError(f"mpc horizon_steps must be >= 2, got {self.horizon_steps}")
+
+
+@dataclass(frozen=True)
+class MpcUpdate:
+    """The outcome of one MPC tick.
+
+    Attributes:
+        tick: Tick index.
+        t: Tick time, in [s].
+        ok: Whether the new plan was accepted.
+        reason: Why it was not (``None`` if ok).
+        solve_ms: Wall time of the planner call, in [ms].
+        plan: The plan in use after this tick.
+        horizon: The problem solved at this tick.
+    """
+
+    tick: int
+    t: float
+    ok: bool
+    reason: str | None
+    solve_ms: float
+    plan: Plan
+    horizon: Horizon
+
+
+class RecedingHorizonMpc:
+    """Runs a planner in receding horizon over a scenario.
+
+    Args:
+        scenario: The scenario (contact plan, bounds, reference).
+        planner: The planner (its workspace persists across ticks).
+        mass: Robot mass, in [kg].
+        options: MPC settings.
+    """
+
+    def __init__(self, scenario: Scenario, planner: Planner, mass: float,
+                 options: MpcOptions | None = None) -> None:
+        self.scenario = scenario
+        self.planner = planner
+        self.mass = float(mass)
+        self.options = options or MpcOptions()
+        self.plan: Plan | None = None
+        self.guide: Plan | None = None
+        self.tick = 0
+        self.failures = 0
+        self.unbalanced = 0
+        self.updates: list[MpcUpdate] = []
+
+    def terminal_target(self, t_end: float) -> FloatArray:
+        """The derived ``x_f`` at ``t_end`` (see the module docstring), in [m]."""
+        if t_end >= self.scenario.duration - 1e-9 or self.guide is None:
+            return self.scenario.com_final_position.copy()
+        return sample_plan(self.guide, t_end).position
+
+    def _solve_guide(self, position: FloatArray, velocity: FloatArray) -> None:
+        sc = self.scenario
+        horizon = sub_horizon(sc, 0.0, sc.num_steps, position, velocity,
+                              sc.com_final_position, None, self.mass)
+        try:
+            self.guide = self.planner.solve(horizon)
+        except (SolverError, InfeasibleError):
+            self.guide = None  # fall back on the scenario's final position
+
+    def horizon_at(self, t: float, position: FloatArray, velocity: FloatArray,
+                   acceleration: FloatArray | None) -> Horizon:
+        """The problem solved at tick time ``t`` from the given CoM state."""
+        sc = self.scenario
+        k = self.options.horizon_steps
+        remaining = int(round((sc.duration - t) / sc.dt))
+        if remaining >= k:
+            return sub_horizon(sc, t, k, position, velocity,
+                               self.terminal_target(t + k * sc.dt), acceleration, self.mass)
+        if remaining >= 2:
+            return sub_horizon(sc, t, remaining, position, velocity, sc.com_final_position,
+                               acceleration, self.mass)
+        return sub_horizon(sc, t, k, position, velocity, sc.com_final_position, acceleration,
+                           self.mass, terminal_velocity_zero=True)
+
+    def update(self, t: float, position: FloatArray, velocity: FloatArray) -> MpcUpdate:
+        """Solve the tick at time ``t`` from the measured CoM ``position`` and ``velocity``.
+
+        Raises:
+            InputError: Non-finite measurements, or no previous plan to fall back on at
+                the first tick.
+        """
+        position = np.asarray(position, dtype=float)
+        velocity = np.asarray(velocity, dtype=float)
+        if not (np.isfinite(position).all() and np.isfinite(velocity).all()):
+            raise InputError(f"mpc: non-finite CoM measurement at t={t:.3f} s")
+        if self.plan is None and self.guide is None:
+            self._solve_guide(position, velocity)
+        accel = None if self.plan is None else sample_plan(self.plan, t).acceleration
+        horizon = self.horizon_at(t, position, velocity, accel)
+        warm = (None if self.plan is None or not self.options.warm_start
+                else shift_warm_start(self.plan, horizon.times))
+        if warm is not None and warm.com is not None and warm.com.shape[0] != horizon.times.size:
+            warm = None
+        reason: str | None = None
+        start = time.perf_counter()
+        plan: Plan | None = None
+        try:
+            plan = self.planner.solve(horizon, warm)
+        except (SolverError, InfeasibleError) as exc:
+            reason = f"{type(exc).__name__}: {exc}"
+        solve_ms = (time.perf_counter() - start) * 1e3
+        if plan is not None:
+            if not (np.isfinite(plan.com).all() and np.isfinite(plan.com_vel).all()
+                    and np.isfinite(plan.com_acc).all()):
+                reason, plan = "non-finite plan", None
+            elif solve_ms > self.options.budget_ms:
+                reason, plan = f"overrun: {solve_ms:.1f} ms > {self.options.budget_ms} ms", None
+            elif not plan.stats.feasible:
+                self.unbalanced += 1
+                if self.options.reject_unbalanced:
+                    reason, plan = "plan not balanced", None
+        if self.tick in self.options.forced_failures:
+            reason, plan = "forced failure (test hook)", None
+        ok = plan is not None
+        if plan is not None:
+            self.plan = plan
+        else:
+            self.failures += 1
+            if self.plan is None:  # the first tick: fall back on the guide
+                if self.guide is None:
+                    raise InputError(f"mpc: the first update failed ({reason}) and there is "
+                                     "no full-horizon guide to fall back on")
+                self.plan = self.guide
+        assert self.plan is not None  # for mypy: set above or raised
+        result = MpcUpdate(tick=self.tick, t=t, ok=ok, reason=reason, solve_ms=solve_ms,
+                           plan=self.plan, horizon=horizon)
+        self.updates.append(result)
+        self.tick += 1
+        return result
+
+    def reference(self, t: float) -> ComSample:
+        """The current plan's CoM at time ``t``."""
+        if self.plan is None:
+            raise InputError("mpc: no plan yet (call update first)")
+        return sample_plan(self.plan, t)

@@ -1,0 +1,195 @@
+"""The whole-body IK: mink tasks for the CoM, the feet, the hands, the torso and a posture.
+
+Each call integrates one differential-IK step of the kinematic configuration the
+controller commands. Its floating base is re-anchored to the measured one at every step
+(position and orientation), so the joint targets always move the *real* robot's CoM and
+limbs towards their targets; the joints themselves are integrated from the previous
+command. The task weights are the ratios that matter: feet in contact dominate, then the
+CoM, the torso orientation (the paper assumes a negligible angular momentum rate), the
+hands, and a light posture task resolves the redundancy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import mink
+import mujoco
+import numpy as np
+
+from mcwalk.controller.contact_plan import FloatArray
+from mcwalk.controller.limb_motion import LimbTarget
+from mcwalk.errors import SolverError
+
+
+@dataclass(frozen=True)
+class IkOptions:
+    """Weights and settings of the whole-body IK.
+
+    Attributes:
+        com_cost: CoM task cost, in [cost]/[m].
+        foot_position_cost: Foot task position cost, in [cost]/[m].
+        foot_orientation_cost: Foot task orientation cost, in [cost]/[rad].
+        hand_position_cost: Hand task position cost, in [cost]/[m].
+        torso_orientation_cost: Torso orientation cost, in [cost]/[rad].
+        posture_cost: Posture task cost of the legs, in [cost]/[rad].
+        posture_cost_upper: Posture cost of the trunk, head and arms, in [cost]/[rad]: the
+            CoM is moved with the legs, not by swinging the arms.
+        com_gain: Fraction of the CoM error corrected per IK step (mink task gain).
+        limb_gain: Same for the feet and hands.
+        torso_gain: Same for the torso orientation.
+        damping: Levenberg-Marquardt damping of the IK QP.
+        solver: QP solver used by mink (``daqp``, ``osqp``, ...).
+        velocity_limit_scale: Joint velocity limits as a multiple of the URDF's (None:
+            no velocity limit).
+        anchor_rate: How fast the IK's floating base is pulled towards the measured one,
+            in [1/s]: at every step a fraction ``anchor_rate * dt`` of the gap (position,
+            and orientation along the geodesic) is closed. ``inf`` re-anchors fully at
+            every step, 0 leaves the IK's base open loop. Full re-anchoring closes a stiff
+            loop through the weak hip-yaw servos that chatters; none lets slips and yaw
+            drift accumulate; a rate of a few per second removes drift only.
+    """
+
+    com_cost: float = 10.0
+    foot_position_cost: float = 30.0
+    foot_orientation_cost: float = 10.0
+    hand_position_cost: float = 3.0
+    torso_orientation_cost: float = 2.0
+    posture_cost: float = 0.05
+    posture_cost_upper: float = 2.0
+    com_gain: float = 0.3
+    limb_gain: float = 0.5
+    torso_gain: float = 0.3
+    damping: float = 1e-3
+    solver: str = "daqp"
+    velocity_limit_scale: float | None = 3.0
+    anchor_rate: float = 2.0
+
+
+@dataclass
+class IkTargets:
+    """What the IK tracks at one instant (world frame).
+
+    Attributes:
+        com: CoM target, in [m].
+        limbs: Target per contact site name (``None``: no task for that limb).
+        torso_yaw: Heading of the torso, in [rad].
+    """
+
+    com: FloatArray
+    limbs: Mapping[str, LimbTarget | None] = field(default_factory=dict)
+    torso_yaw: float = 0.0
+
+
+def _slerp(a: FloatArray, b: FloatArray, w: float, out: FloatArray) -> FloatArray:
+    """Quaternion (wxyz) interpolation from ``a`` towards ``b`` by fraction ``w``."""
+    if np.dot(a, b) < 0.0:
+        b = -b
+    if w >= 1.0:
+        out[:] = b
+        return out
+    dq = np.empty(3)
+    mujoco.mju_subQuat(dq, b, a)  # b = a * exp(dq)
+    mujoco.mju_copy(out, a)
+    mujoco.mju_quatIntegrate(out, dq, w)
+    return out
+
+
+class WholeBodyIk:
+    """Differential IK on the robot's MuJoCo model with mink.
+
+    Args:
+        model: The MuJoCo model (the simulation's scene model is fine).
+        posture: The reference joint configuration ``qpos`` (e.g. ``half_sitting``).
+        site_names: The contact sites that may get a task.
+        torso_body: Name of the body whose orientation is regulated.
+        leg_joints: Joints with the light posture cost (the others get the upper one).
+        velocity_limits: Joint velocity limits, in [rad/s], by joint name.
+        options: Weights and settings.
+    """
+
+    def __init__(self, model: mujoco.MjModel, posture: FloatArray, site_names: tuple[str, ...],
+                 torso_body: str, leg_joints: tuple[str, ...],
+                 velocity_limits: Mapping[str, float] | None = None,
+                 options: IkOptions | None = None) -> None:
+        self.model = model
+        self.options = o = options or IkOptions()
+        self.configuration = mink.Configuration(model, np.array(posture, dtype=float))
+        self.com_task = mink.ComTask(cost=o.com_cost, gain=o.com_gain)
+        self.limb_tasks = {
+            name: mink.FrameTask(name, "site", position_cost=o.foot_position_cost,
+                                 orientation_cost=o.foot_orientation_cost, gain=o.limb_gain)
+            for name in site_names
+        }
+        self.torso_task = mink.FrameTask(torso_body, "body", position_cost=0.0,
+                                         orientation_cost=o.torso_orientation_cost,
+                                         gain=o.torso_gain)
+        cost = np.full(model.nv, o.posture_cost_upper)
+        cost[:6] = 0.0
+        for j in range(model.njnt):
+            if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
+                continue
+            name = model.joint(j).name
+            if name in leg_joints:
+                cost[model.jnt_dofadr[j]] = o.posture_cost
+        self.posture_task = mink.PostureTask(model, cost=cost)
+        self.posture_task.set_target(np.array(posture, dtype=float))
+        self.limits: list[mink.Limit] = [mink.ConfigurationLimit(model)]
+        if velocity_limits and o.velocity_limit_scale is not None:
+            scaled = {k: v * o.velocity_limit_scale for k, v in velocity_limits.items()}
+            self.limits.append(mink.VelocityLimit(model, scaled))
+
+    def reset(self, qpos: FloatArray) -> None:
+        """Restart from a full configuration ``qpos``."""
+        self.configuration.update(np.array(qpos, dtype=float))
+
+    def step(self, qpos_measured: FloatArray, targets: IkTargets, dt: float) -> FloatArray:
+        """One IK step: re-anchor the base, solve, integrate; returns the commanded ``qpos``.
+
+        Args:
+            qpos_measured: The measured configuration (only its free joint is used).
+            targets: Task targets.
+            dt: Integration step, in [s].
+
+        Raises:
+            SolverError: mink found no solution, or the result is not finite.
+        """
+        rate = self.options.anchor_rate
+        if rate > 0.0:
+            q = self.configuration.q.copy()
+            w = min(1.0, rate * dt)
+            q[:3] += w * (qpos_measured[:3] - q[:3])
+            q[3:7] = _slerp(q[3:7], qpos_measured[3:7], w, np.empty(4))
+            self.configuration.update(q)
+        self.com_task.set_target(np.asarray(targets.com, dtype=float))
+        tasks: list[mink.Task] = [self.com_task, self.posture_task]
+        o = self.options
+        for name, task in self.limb_tasks.items():
+            target = targets.limbs.get(name)
+            if target is None:
+                continue
+            is_foot = "sole" in name
+            if is_foot:
+                task.set_position_cost(o.foot_position_cost)
+                task.set_orientation_cost(o.foot_orientation_cost)
+            else:
+                task.set_position_cost(o.hand_position_cost)
+                task.set_orientation_cost(0.0)
+            task.set_target(mink.SE3.from_rotation_and_translation(
+                mink.SO3.from_matrix(target.rotation), target.position))
+            tasks.append(task)
+        c, s = np.cos(targets.torso_yaw), np.sin(targets.torso_yaw)
+        torso = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        self.torso_task.set_target(mink.SE3.from_rotation_and_translation(
+            mink.SO3.from_matrix(torso), np.zeros(3)))
+        tasks.append(self.torso_task)
+        try:
+            velocity = mink.solve_ik(self.configuration, tasks, dt, solver=o.solver,
+                                     damping=o.damping, limits=self.limits)
+        except mink.NoSolutionFound as exc:
+            raise SolverError(o.solver, "no solution", f"whole-body IK: {exc}") from None
+        if not np.isfinite(velocity).all():
+            raise SolverError(o.solver, "non-finite", "whole-body IK velocity")
+        self.configuration.integrate_inplace(velocity, dt)
+        return self.configuration.q.copy()

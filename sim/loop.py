@@ -1,0 +1,341 @@
+"""The closed loop: MPC -> whole-body IK -> position servos -> MuJoCo -> measured state.
+
+Rates: physics at the model's time step (2 ms), the IK every ``ik_period`` (4 ms by
+default, 250 Hz), the MPC every planner ``dt`` (100 ms, 10 Hz). Between MPC ticks the CoM
+target given to the IK is the plan's reference at that instant plus a capture-point (DCM)
+correction: with ``omega = sqrt(g / z)`` and ``xi = x + xd / omega``,
+``x_cmd = x_ref - k_dcm (xi - xi_ref)`` horizontally, so that a robot ahead of its plan is
+held back (and one behind it pushed on) at the IK's rate rather than only at the next
+MPC tick. The MPC stays the source of the plan; the correction only acts on its tracking.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import mujoco
+import numpy as np
+
+from mcwalk.controller.limb_motion import LimbMotion, LimbMotionOptions
+from mcwalk.controller.mpc import MpcOptions, MpcUpdate, RecedingHorizonMpc
+from mcwalk.controller.planner import make_planner
+from mcwalk.controller.scenario import Scenario
+from mcwalk.controller.wbik import IkOptions, IkTargets, WholeBodyIk
+from mcwalk.errors import InputError, SolverError
+from mcwalk.sim.fall import FallDetector
+
+
+@dataclass(frozen=True)
+class LoopOptions:
+    """Settings of a closed-loop run.
+
+    Attributes:
+        ik_period: IK period, in [s] (a multiple of the physics time step).
+        horizon_steps: MPC horizon ``K``.
+        settle_time: Time simulated after the scenario's end, in [s].
+        k_dcm: Gain of the capture-point correction (dimensionless).
+        ik: IK weights.
+        limbs: Limb trajectory settings.
+        forced_mpc_failures: Test hook: MPC tick indices declared failed.
+        warm_start: Warm-start each MPC tick from the shifted previous plan.
+        reject_unbalanced: Keep the previous plan when a new one is not balanced.
+        velocity_filter_tau: Time constant of a first-order low-pass filter on the
+            measured CoM velocity given to the MPC, in [s] (0: none).
+    """
+
+    ik_period: float = 0.004
+    horizon_steps: int = 16
+    settle_time: float = 1.0
+    k_dcm: float = 0.5
+    ik: IkOptions = field(default_factory=IkOptions)
+    limbs: LimbMotionOptions = field(default_factory=LimbMotionOptions)
+    forced_mpc_failures: frozenset[int] = field(default_factory=frozenset)
+    warm_start: bool = True
+    reject_unbalanced: bool = True
+    velocity_filter_tau: float = 0.05
+
+
+class LoopObserver(Protocol):
+    """What a recorder gets from the loop (every method optional in spirit)."""
+
+    def on_physics(self, loop: ClosedLoop) -> None:
+        """After an IK tick (the loop's sampling instant)."""
+
+    def on_mpc(self, loop: ClosedLoop, update: MpcUpdate) -> None:
+        """After an MPC tick."""
+
+
+@dataclass
+class RunMetrics:
+    """What the loop accumulates for the summary (all SI units)."""
+
+    com_errors: list[float] = field(default_factory=list)
+    mpc_ms: list[float] = field(default_factory=list)
+    ik_ms: list[float] = field(default_factory=list)
+    physics_s: float = 0.0
+    ik_s: float = 0.0
+    mpc_s: float = 0.0
+    max_dldt: float = 0.0
+    peak_torque_ratio: float = 0.0
+    peak_velocity_ratio: float = 0.0
+    max_torso_yaw_deg: float = 0.0
+    hand_force: dict[str, list[tuple[float, float, float]]] = field(default_factory=dict)
+    feet_airborne_s: float = 0.0
+    longest_flight_s: float = 0.0
+
+
+class ClosedLoop:
+    """One closed-loop run of a scenario with a planner.
+
+    Args:
+        scenario: The (closed-loop) scenario.
+        planner_name: ``aqp`` or ``fpp-sca``.
+        options: Loop settings.
+        seed: Seed of the run's random generator (noise, when enabled).
+    """
+
+    def __init__(self, scenario: Scenario, planner_name: str, options: LoopOptions | None = None,
+                 seed: int = 0) -> None:
+        from mcwalk.models import constants as names
+        from mcwalk.models import load_model, load_twin
+        from mcwalk.models.variants import get_variant
+
+        self.scenario = scenario
+        self.planner_name = planner_name
+        self.options = o = options or LoopOptions()
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self.variant = get_variant(scenario.robot_variant)
+        self.model = load_model(scenario, variant=scenario.robot_variant)
+        self.data = mujoco.MjData(self.model)
+        key = self.model.key(names.HALF_SITTING).id
+        mujoco.mj_resetDataKeyframe(self.model, self.data, key)
+        mujoco.mj_forward(self.model, self.data)
+        self.twin = load_twin(scenario.robot_variant)
+        self.mass = self.twin.total_mass if scenario.mass is None else float(scenario.mass)
+        self.names = names
+        self.n_ik = max(1, int(round(o.ik_period / self.model.opt.timestep)))
+        self.n_mpc = int(round(scenario.dt / self.model.opt.timestep))
+        if abs(self.n_mpc * self.model.opt.timestep - scenario.dt) > 1e-9:
+            raise InputError(f"scenario dt {scenario.dt} s is not a multiple of the physics "
+                             f"time step {self.model.opt.timestep} s")
+        sites = tuple(names.CONTACT_SITE_OF[c.name] for c in scenario.contact_plan.contacts
+                      if c.name in names.CONTACT_SITE_OF)
+        unknown = [c.name for c in scenario.contact_plan.contacts
+                   if c.name not in names.CONTACT_SITE_OF]
+        if unknown:
+            raise InputError(f"scenario '{scenario.name}': contact '{unknown[0]}' has no site "
+                             f"on the robot. Available contacts: "
+                             f"{', '.join(names.CONTACT_SITE_OF)}")
+        self.ik = WholeBodyIk(self.model, self.data.qpos.copy(), names.CONTACT_SITES,
+                              names.TORSO_BODY, names.LEGS, names.VELOCITY_LIMITS, o.ik)
+        self.contact_sites = sites
+        self.limbs = LimbMotion(scenario.contact_plan, o.limbs)
+        key_options = scenario.planner_options.get(planner_name.replace("-", "_"), {})
+        self.mpc = RecedingHorizonMpc(
+            scenario, make_planner(planner_name, key_options), self.mass,
+            MpcOptions(horizon_steps=o.horizon_steps, budget_ms=scenario.dt * 1e3,
+                       forced_failures=o.forced_mpc_failures, warm_start=o.warm_start,
+                       reject_unbalanced=o.reject_unbalanced))
+        self.fall = FallDetector(self.model, names.PELVIS_BODY, names.TORSO_BODY,
+                                 names.FOOT_GEOMS + names.HAND_GEOMS,
+                                 float(self.model.key(names.HALF_SITTING).qpos[2]),
+                                 scenario.terrain)
+        self.qpos_cmd = self.data.qpos.copy()
+        self.ctrl_joint = np.array([self.model.actuator_trnid[a, 0]
+                                    for a in range(self.model.nu)])
+        self.qadr = self.model.jnt_qposadr[self.ctrl_joint]
+        self.dofadr = self.model.jnt_dofadr[self.ctrl_joint]
+        self.vel_limit = np.array([names.VELOCITY_LIMITS[self.model.joint(j).name]
+                                   for j in self.ctrl_joint])
+        self.force_limit = np.abs(self.model.actuator_forcerange[:, 1])
+        self.metrics = RunMetrics()
+        self.fell: str | None = None
+        self.t = 0.0
+        self.com = np.zeros(3)
+        self.com_vel = np.zeros(3)
+        self.com_vel_filtered = np.zeros(3)
+        self.angular_momentum = np.zeros(3)
+        self.dldt = np.zeros(3)
+        self.com_target = np.zeros(3)
+        self.last_update: MpcUpdate | None = None
+
+    # ------------------------------------------------------------------ measurements
+
+    def measure(self) -> None:
+        """Update the measured centroidal state from the Pinocchio twin."""
+        state = self.twin.from_mujoco_state(self.data.qpos, self.data.qvel)
+        self.com = state.position_com_in_world
+        self.com_vel = state.velocity_com_in_world
+        tau = self.options.velocity_filter_tau
+        if tau > 0.0 and self.t > 0.0:
+            w = self.options.ik_period / (tau + self.options.ik_period)
+            self.com_vel_filtered = (1.0 - w) * self.com_vel_filtered + w * self.com_vel
+        else:
+            self.com_vel_filtered = self.com_vel.copy()
+        previous = self.angular_momentum
+        self.angular_momentum = state.angular_momentum_about_com_in_world
+        self.dldt = (self.angular_momentum - previous) / self.options.ik_period
+
+    def contact_forces(self) -> dict[str, np.ndarray]:
+        """Measured force of the world on each contact geom, world frame, in [N]."""
+        out = {g: np.zeros(3) for g in self.names.FOOT_GEOMS + self.names.HAND_GEOMS}
+        ids = {self.model.geom(g).id: g for g in out}
+        wrench = np.zeros(6)
+        for i in range(self.data.ncon):
+            con = self.data.contact[i]
+            g1, g2 = int(con.geom1), int(con.geom2)
+            if g1 not in ids and g2 not in ids:
+                continue
+            mujoco.mj_contactForce(self.model, self.data, i, wrench)
+            frame = con.frame.reshape(3, 3)
+            force = frame.T @ wrench[:3]  # force on geom2 from geom1, world frame
+            if g2 in ids:
+                out[ids[g2]] += force
+            if g1 in ids:
+                out[ids[g1]] -= force
+        return out
+
+    # ------------------------------------------------------------------ control
+
+    def ik_targets(self, t: float) -> IkTargets:
+        """CoM (reference + DCM correction) and limb targets at time ``t``."""
+        ref = self.mpc.reference(t)
+        g = abs(self.scenario.gravity[2])
+        height = max(ref.position[2] - self.mpc.scenario.contact_plan.sample(
+            np.array([min(t, self.scenario.duration)])).support_height[0], 0.3)
+        omega = np.sqrt(g / height)
+        xi = self.com + self.com_vel / omega
+        xi_ref = ref.position + ref.velocity / omega
+        target = ref.position.copy()
+        target[:2] -= self.options.k_dcm * (xi - xi_ref)[:2]
+        limbs = {}
+        for contact in self.scenario.contact_plan.contacts:
+            limbs[self.names.CONTACT_SITE_OF[contact.name]] = self.limbs.target(contact, t)
+        self.com_target = target
+        return IkTargets(com=target, limbs=limbs, torso_yaw=0.0)
+
+    def mpc_tick(self) -> MpcUpdate:
+        """Solve the MPC from the measured CoM."""
+        start = time.perf_counter()
+        update = self.mpc.update(self.t, self.com, self.com_vel_filtered)
+        self.metrics.mpc_s += time.perf_counter() - start
+        self.metrics.mpc_ms.append(update.solve_ms)
+        self.last_update = update
+        return update
+
+    def ik_tick(self) -> None:
+        """One IK step; its joint targets go to the position servos."""
+        start = time.perf_counter()
+        targets = self.ik_targets(self.t)
+        try:
+            q = self.ik.step(self.data.qpos, targets, self.options.ik_period)
+        except SolverError:
+            q = self.qpos_cmd  # keep the previous command
+        if np.isfinite(q).all():
+            self.qpos_cmd = q
+        self.data.ctrl[:] = self.qpos_cmd[self.qadr]
+        elapsed = time.perf_counter() - start
+        self.metrics.ik_s += elapsed
+        self.metrics.ik_ms.append(elapsed * 1e3)
+
+    def _accumulate(self) -> None:
+        m = self.metrics
+        ref = self.mpc.reference(self.t)
+        m.com_errors.append(float(np.linalg.norm(self.com - ref.position)))
+        if self.t > self.options.ik_period * 2:
+            m.max_dldt = max(m.max_dldt, float(np.linalg.norm(self.dldt)))
+        torque = np.abs(self.data.actuator_force) / self.force_limit
+        m.peak_torque_ratio = max(m.peak_torque_ratio, float(torque.max()))
+        speed = np.abs(self.data.qvel[self.dofadr]) / self.vel_limit
+        m.peak_velocity_ratio = max(m.peak_velocity_ratio, float(speed.max()))
+        torso = self.data.xmat[self.model.body(self.names.TORSO_BODY).id].reshape(3, 3)
+        yaw = float(np.degrees(np.arctan2(torso[1, 0], torso[0, 0])))
+        m.max_torso_yaw_deg = max(m.max_torso_yaw_deg, abs(yaw))
+
+    # ------------------------------------------------------------------ run
+
+    def run(self, observer: LoopObserver | None = None,
+            progress: Callable[[float, float], None] | None = None) -> dict[str, Any]:
+        """Simulate the scenario and the settle time; stop at a fall.
+
+        Returns:
+            The summary (the ``run --json`` fields, without ``log``).
+        """
+        total = self.scenario.duration + self.options.settle_time
+        steps = int(round(total / self.model.opt.timestep))
+        wall_start = time.perf_counter()
+        self.measure()
+        for step in range(steps):
+            self.t = step * self.model.opt.timestep
+            if step % self.n_ik == 0:
+                self.measure()
+                if step % self.n_mpc == 0 and self.t <= self.scenario.duration + 1e-9:
+                    update = self.mpc_tick()
+                    if observer is not None:
+                        observer.on_mpc(self, update)
+                self.ik_tick()
+                self._accumulate()
+                if observer is not None:
+                    observer.on_physics(self)
+                self.fell = self.fall.check(self.data)
+                if self.fell is not None:
+                    break
+                if progress is not None and step % (self.n_mpc * 5) == 0:
+                    progress(self.t, total)
+            start = time.perf_counter()
+            mujoco.mj_step(self.model, self.data)
+            self.metrics.physics_s += time.perf_counter() - start
+        self.measure()
+        wall = time.perf_counter() - wall_start
+        return self.summary(wall)
+
+    def summary(self, wall_time_s: float) -> dict[str, Any]:
+        """The ``run --json`` fields (SI units)."""
+        m = self.metrics
+        final_com = self.scenario.com_final_position
+        final_feet = []
+        for contact in self.scenario.contact_plan.contacts:
+            if contact.kind != "rectangle":
+                continue
+            site = self.model.site(self.names.CONTACT_SITE_OF[contact.name]).id
+            final_feet.append(float(np.linalg.norm(self.data.site_xpos[site]
+                                                   - contact.phases[-1].position)))
+
+        def pct(values: list[float]) -> dict[str, float]:
+            if not values:
+                return {"p50": 0.0, "p99": 0.0, "max": 0.0}
+            v = np.asarray(values)
+            return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)),
+                    "max": float(v.max())}
+
+        sim_time = self.t
+        return {
+            "scenario": self.scenario.name,
+            "planner": self.planner_name,
+            "seed": self.seed,
+            "fell": self.fell is not None,
+            "fall_reason": self.fell,
+            "sim_time_s": sim_time,
+            "wall_time_s": wall_time_s,
+            "realtime_factor": sim_time / wall_time_s if wall_time_s > 0 else 0.0,
+            "mpc_updates": len(self.mpc.updates),
+            "mpc_failures": self.mpc.failures,
+            "mpc_unbalanced": self.mpc.unbalanced,
+            "mpc_solve_ms": pct(m.mpc_ms),
+            "ik_solve_ms": pct(m.ik_ms),
+            "com_tracking_rmse_m": float(np.sqrt(np.mean(np.square(m.com_errors))))
+            if m.com_errors else 0.0,
+            "final_com_error_m": float(np.linalg.norm(self.com - final_com)),
+            "final_foot_error_m": max(final_feet) if final_feet else 0.0,
+            "max_angular_momentum_rate": m.max_dldt,
+            "peak_torque_ratio": m.peak_torque_ratio,
+            "peak_velocity_ratio": m.peak_velocity_ratio,
+            "max_torso_yaw_deg": m.max_torso_yaw_deg,
+            "robot_variant": self.variant.name,
+            "wall_split_s": {"physics": m.physics_s, "ik": m.ik_s, "mpc": m.mpc_s,
+                             "other": max(wall_time_s - m.physics_s - m.ik_s - m.mpc_s, 0.0)},
+        }
