@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import platform
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -111,8 +112,79 @@ def bench_planner(repeats: int = 7, progress: bool = True) -> dict[str, Any]:
     return result
 
 
-def bench_loop(progress: bool = True) -> dict[str, Any]:
-    """The closed-loop benchmark (not implemented until the closed loop lands)."""
-    from mcwalk.errors import InputError
+def _timed_run(scenario_name: str, planner: str, record_to: Path | None) -> dict[str, Any]:
+    """One closed-loop run (recorded to ``record_to`` if given); wall time of ``loop.run``."""
+    from mcwalk.controller.scenario import load_run_scenario
+    from mcwalk.sim.loop import ClosedLoop
+    from mcwalk.sim.run_session import open_run_recorder, run_loop
 
-    raise InputError("'mcwalk bench loop' needs the closed loop, which is not implemented yet")
+    loop = ClosedLoop(load_run_scenario(scenario_name), planner)
+    observer = (open_run_recorder(loop, record_to, overwrite=True)
+                if record_to is not None else None)
+    result = run_loop(loop, observer)
+    return {"summary": result.summary, "recording_s": result.recording_s,
+            "final_qpos": result.final_qpos,
+            "log_bytes": record_to.stat().st_size if record_to is not None else 0}
+
+
+def bench_loop(repeats: int = 1, progress: bool = True) -> dict[str, Any]:
+    """Closed-loop speed and recording overhead, per scenario with a closed-loop variant.
+
+    For each such scenario and each planner: one untimed warm-up run (JIT compilation,
+    solver set-up), then ``repeats`` pairs of runs in this process, alternately without and
+    with a :class:`~mcwalk.sim.run_recording.RunRecorder` (to a temporary file). Reported:
+    the wall time of the loop and its split (physics, IK, MPC, other) and the realtime
+    factor (medians of the unrecorded runs); the recording overhead
+    ``(wall with recorder - wall without) / wall without`` (medians); and the recorder's own
+    time measured inside the recorded runs, as a fraction of their unrecorded wall time
+    (the same quantity, less exposed to run-to-run noise). Runs that fall are reported as
+    such (``fell``, ``fall_reason``), not skipped.
+
+    Args:
+        repeats: Pairs of timed runs per scenario and planner.
+        progress: Print progress lines on stderr.
+    """
+    import tempfile
+
+    from mcwalk.controller.planner import PLANNER_NAMES
+    from mcwalk.controller.scenario import closed_loop_scenarios
+
+    if repeats < 1:
+        from mcwalk.errors import InputError
+
+        raise InputError(f"--repeats must be >= 1, got {repeats}")
+    out: dict[str, Any] = {
+        "machine": {"python": platform.python_version(), "processor": platform.machine()},
+        "repeats": repeats, "runs": {}}
+    with tempfile.TemporaryDirectory(prefix="mcwalk-bench-") as tmp:
+        for name in closed_loop_scenarios():
+            for planner in PLANNER_NAMES:
+                _progress(progress, f"loop {name} / {planner}: warm-up")
+                _timed_run(name, planner, None)
+                plain, recorded = [], []
+                for r in range(repeats):
+                    _progress(progress, f"loop {name} / {planner}: pair {r + 1}/{repeats}")
+                    plain.append(_timed_run(name, planner, None))
+                    recorded.append(_timed_run(name, planner, Path(tmp) / "bench.mcap"))
+                wall = float(np.median([p["summary"]["wall_time_s"] for p in plain]))
+                wall_rec = float(np.median([p["summary"]["wall_time_s"] for p in recorded]))
+                rec_s = float(np.median([p["recording_s"] for p in recorded]))
+                first = plain[0]["summary"]
+                split = {k: float(np.median([p["summary"]["wall_split_s"][k] for p in plain]))
+                         for k in first["wall_split_s"]}
+                out["runs"][f"{name}/{planner}"] = {
+                    "scenario": name, "planner": planner,
+                    "fell": first["fell"], "fall_reason": first["fall_reason"],
+                    "sim_time_s": first["sim_time_s"], "mpc_failures": first["mpc_failures"],
+                    "wall_time_s": wall, "wall_split_s": split,
+                    "realtime_factor": first["sim_time_s"] / wall if wall > 0 else 0.0,
+                    "wall_time_recorded_s": wall_rec,
+                    "recording_overhead": (wall_rec - wall) / wall if wall > 0 else 0.0,
+                    "recorder_time_s": rec_s,
+                    "recorder_time_fraction": rec_s / wall if wall > 0 else 0.0,
+                    "log_bytes": recorded[0]["log_bytes"],
+                    "same_trajectory_with_recorder": all(
+                        np.array_equal(p["final_qpos"], q["final_qpos"])
+                        for p, q in zip(plain, recorded, strict=True)),
+                }
+    return out

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -115,16 +116,163 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _enable_headless_gl() -> None:
+    """Select MuJoCo's EGL backend for offscreen video, unless the user chose one.
+
+    The backend is fixed when ``mujoco`` is first imported, so this runs before any import
+    of the loop or the models.
+    """
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _want_progress(args: argparse.Namespace) -> bool:
+    return not args.json and sys.stderr.isatty()
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """A recorded closed-loop run; exit 1 if the robot fell."""
+    if args.video:
+        _enable_headless_gl()
+    from mcwalk.controller.scenario import load_run_scenario
+    from mcwalk.sim.loop import ClosedLoop
+    from mcwalk.sim.recorder_signals import install_signal_handlers
+    from mcwalk.sim.run_session import ProgressBar, default_log_path, open_run_recorder, run_loop
+
+    if args.seed < 0:
+        raise InputError(f"--seed must be >= 0, got {args.seed}")
+    scenario = load_run_scenario(args.scenario)
+    loop = ClosedLoop(scenario, args.planner, seed=args.seed)
+    path = Path(args.out) if args.out else default_log_path(scenario.name, args.planner)
+    observer = open_run_recorder(loop, path, overwrite=bool(args.out))
+    bar = ProgressBar(f"{scenario.name} / {args.planner}") if _want_progress(args) else None
+    try:
+        with install_signal_handlers(observer.recorder):
+            result = run_loop(loop, observer, bar)
+    except KeyboardInterrupt:
+        if bar is not None:
+            bar.close()
+        print(f"mcwalk run: interrupted at t = {loop.t:.3f} s; the log {path} is closed",
+              file=sys.stderr)
+        return 130
+    finally:
+        if bar is not None:
+            bar.close()
+    summary = result.summary
+    if args.video:
+        from mcwalk.sim.log_reader import read_log
+        from mcwalk.sim.replay_video import render_video
+
+        video = render_video(read_log(path), Path(args.video))
+        summary.pop("log")
+        summary["video"] = str(video.path)
+        summary["log"] = str(path)  # the contract: ``log`` is the last field
+    if args.json:
+        _print_json(summary)
+    else:
+        state = f"FELL ({summary['fall_reason']})" if summary["fell"] else "completed"
+        print(f"{summary['scenario']} with {summary['planner']} (seed {summary['seed']}): "
+              f"{state} after {summary['sim_time_s']:.2f} s simulated in "
+              f"{summary['wall_time_s']:.2f} s (x{summary['realtime_factor']:.2f} realtime)")
+        print(f"  MPC: {summary['mpc_updates']} updates, {summary['mpc_failures']} failed; "
+              f"CoM tracking RMSE {summary['com_tracking_rmse_m'] * 100:.1f} cm, final CoM "
+              f"error {summary['final_com_error_m'] * 100:.1f} cm")
+        if "video" in summary:
+            print(f"  video: {summary['video']}")
+        print(f"log: {path}")
+    return EXIT_FAILED if summary["fell"] else EXIT_OK
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """Summary, plots, video, repair and re-run check of an MCAP log."""
+    if args.video:
+        _enable_headless_gl()
+    from mcwalk.sim.log_reader import read_log
+    from mcwalk.sim.replay import summarize
+
+    log = read_log(Path(args.log))
+    info = summarize(log)
+    notes: list[str] = []
+    if log.truncated:
+        percent = 100.0 * log.bytes_read / log.file_size if log.file_size else 0.0
+        notes.append(f"{log.path} was truncated (its writer did not close it): recovered "
+                     f"{log.recovered_messages} messages, {log.bytes_read} of "
+                     f"{log.file_size} bytes ({percent:.1f} %), up to t = "
+                     f"{log.end_time_s:.3f} s")
+    if args.repair:
+        from mcwalk.sim.log_repair import repair
+
+        fixed = repair(log.path, Path(args.repair))
+        info["repaired"] = str(fixed.path_out)
+        notes.append(f"repaired copy: {fixed.path_out} ({fixed.messages} messages, "
+                     f"{fixed.attachments} attachments)")
+    if args.plot:
+        from mcwalk.sim.replay_plots import plot_log
+
+        info["plots"] = [str(p) for p in plot_log(log, Path(args.plot))]
+    if args.video:
+        from mcwalk.sim.replay_video import render_video
+
+        video = render_video(log, Path(args.video))
+        info["video"] = str(video.path)
+        notes.append(f"video: {video.path} ({video.frames} frames at {video.fps:g} fps)")
+    code = EXIT_OK
+    if args.verify:
+        from mcwalk.sim.run_session import ProgressBar
+        from mcwalk.sim.run_verify import verify
+
+        bar = ProgressBar("re-run") if _want_progress(args) else None
+        try:
+            check = verify(log, bar)
+        finally:
+            if bar is not None:
+                bar.close()
+        info["verify"] = check.as_dict()
+        verdict = ("identical" if check.identical else
+                   f"DIFFERENT (first at t = {check.first_difference_s} s, max |dq| = "
+                   f"{check.max_abs_difference:.3g})")
+        notes.append(f"re-run from the log's attachments: trajectory {verdict} over "
+                     f"{check.samples_compared} qpos samples")
+        if not check.model_identical:
+            notes.append("the rebuilt model.xml differs from the attached one (the model "
+                         "generator or its sources changed since the log was written)")
+        if check.git_revision_logged != check.git_revision_now:
+            notes.append(f"source revision: log {check.git_revision_logged}, now "
+                         f"{check.git_revision_now}")
+        code = EXIT_OK if check.identical else EXIT_FAILED
+    for note in notes:
+        print(f"mcwalk replay: {note}", file=sys.stderr if args.json else sys.stdout)
+    if args.json:
+        info["log"] = info.pop("log")  # last, as in ``run --json``
+        _print_json(info)
+    else:
+        _print_replay(info)
+    return code
+
+
+def _print_replay(info: dict[str, Any]) -> None:
+    state = (f"FELL ({info['fall_reason']})" if info["fell"] else
+             "no fall" if info["fell"] is not None else "fall status unknown")
+    print(f"{info['scenario']} with {info['planner']} (seed {info['seed']}): {state}, "
+          f"{info['sim_time_s']:.2f} s simulated, {info['mpc_updates']} MPC updates "
+          f"({info['mpc_failures']} failed)")
+    rmse = info["com_tracking_rmse_m"]
+    if rmse is not None:
+        print(f"  CoM tracking RMSE {rmse * 100:.1f} cm")
+    for key in ("plots", "video", "repaired"):
+        if key in info:
+            print(f"  {key}: {info[key]}")
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """Benchmarks (planner or closed loop)."""
     if args.what == "planner":
         from mcwalk.sim.bench import bench_planner
 
-        result = bench_planner(repeats=args.repeats, progress=not args.json)
+        result = bench_planner(repeats=args.repeats or 7, progress=not args.json)
     else:
         from mcwalk.sim.bench import bench_loop
 
-        result = bench_loop(progress=not args.json)
+        result = bench_loop(repeats=args.repeats or 1, progress=not args.json)
     if args.json:
         _print_json(result)
     else:
@@ -139,13 +287,6 @@ def cmd_model_build(args: argparse.Namespace) -> int:
     path = cli_build(args.scenario, Path(args.out) if args.out else None)
     print(path)
     return EXIT_OK
-
-
-def _not_yet(what: str) -> Callable[[argparse.Namespace], int]:
-    def run(args: argparse.Namespace) -> int:
-        raise InputError(f"'{what}' is not implemented yet (see the open issues)")
-
-    return run
 
 
 # ----------------------------------------------------------------------------- parser
@@ -170,21 +311,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="DIR", help="write PNG plots into DIR")
     p.set_defaults(func=cmd_plan)
 
-    p = sub.add_parser("run", help="closed-loop simulation")
-    p.add_argument("scenario")
+    p = sub.add_parser("run", help="closed-loop simulation, recorded to MCAP")
+    p.add_argument("scenario", help="built-in scenario name or path to a .toml file")
     p.add_argument("--planner", required=True, choices=PLANNER_NAMES)
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(func=_not_yet("mcwalk run"))
+    p.add_argument("--json", action="store_true", help="print one JSON object last")
+    p.add_argument("--out", metavar="FILE.mcap",
+                   help="log file (default: logs/<UTC time>_<scenario>_<planner>.mcap)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the run's random generator")
+    p.add_argument("--video", metavar="FILE.mp4", help="also render the log to an MP4")
+    p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("replay", help="summarize, plot or render an MCAP log")
-    p.add_argument("log")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(func=_not_yet("mcwalk replay"))
+    p = sub.add_parser("replay", help="summarize, plot, render, repair or re-run an MCAP log")
+    p.add_argument("log", metavar="FILE.mcap")
+    p.add_argument("--json", action="store_true", help="print one JSON object last")
+    p.add_argument("--video", metavar="FILE.mp4", help="render an MP4 (headless, 30 fps)")
+    p.add_argument("--plot", metavar="DIR", help="write PNG plots into DIR")
+    p.add_argument("--repair", metavar="OUT.mcap", help="write a valid indexed copy")
+    p.add_argument("--verify", action="store_true",
+                   help="re-run from the log's attachments and compare the trajectory")
+    p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("bench", help="benchmarks (speed targets are met here, not in tests)")
     p.add_argument("what", choices=("planner", "loop"))
     p.add_argument("--json", action="store_true")
-    p.add_argument("--repeats", type=int, default=7, help="runs per measurement")
+    p.add_argument("--repeats", type=int, default=None,
+                   help="runs per measurement (default: 7 planner, 1 loop)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("model", help="robot model tools")
