@@ -69,8 +69,13 @@ class Horizon:
         return int(self.times.shape[0] - 1)
 
     def support_top(self) -> FloatArray:
-        """Per instant, the height of the highest active contact point, in [m] (nan: none)."""
-        z = np.where(self.contacts.active, self.contacts.points[:, :, 2], -np.inf)
+        """Per instant, the height of the highest active sole point, in [m] (nan: none).
+
+        Only rectangle contacts (feet) count: the reach bound is about the legs.
+        """
+        c = self.contacts
+        is_sole = np.array([c.kinds[i] == "rectangle" for i in c.contact_of_point])
+        z = np.where(c.active & is_sole[None, :], c.points[:, :, 2], -np.inf)
         top = z.max(axis=1)
         return np.where(np.isfinite(top), top, np.nan)
 

@@ -73,7 +73,7 @@ class Scenario:
         a_max: Bound on ``||xdd||_inf``, in [m/s^2].
         terminal_velocity_zero: Addition to (8): also impose ``xd(T) = 0``.
         max_height_above_support: Addition to (8): while any foot is active, the CoM stays
-            at most this high above the highest active contact point, in [m]
+            at most this high above the highest active sole point, in [m]
             (``None``: no bound).
         min_height_above_support: Lower counterpart of the bound above, in [m].
         contact_plan: The contacts and their phases.

@@ -1,0 +1,99 @@
+"""The receding-horizon MPC and the continuous-time reference between its ticks."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from mcwalk.controller.aqp import AqpOptions, AqpPlanner, accelerations
+from mcwalk.controller.balance import check_balance
+from mcwalk.controller.horizon import full_horizon
+from mcwalk.controller.mpc import MpcOptions, RecedingHorizonMpc
+from mcwalk.controller.planner import make_planner
+from mcwalk.controller.scenario import load_scenario
+from mcwalk.controller.trajectory import sample_plan
+
+
+def test_k_covering_the_scenario_reproduces_the_full_horizon_plan() -> None:
+    sc = load_scenario("walk")
+    full = AqpPlanner().solve(full_horizon(sc))
+    mpc = RecedingHorizonMpc(sc, AqpPlanner(), sc.mass or 0.0,
+                             MpcOptions(horizon_steps=sc.num_steps))
+    first = mpc.update(0.0, sc.com_initial_position, sc.com_initial_velocity)
+    assert first.ok
+    np.testing.assert_allclose(first.plan.com, full.com, atol=1e-6)
+
+
+def test_open_loop_mpc_follows_the_full_horizon_plan() -> None:
+    # Fed back its own plan's state (AQP's velocity is the backward difference (6)), the
+    # K = 16 MPC executes a balanced trajectory to x_f close to the full-horizon plan (not
+    # equal: J1 vanishes on a continuum of balanced trajectories, see PAPER-NOTES).
+    sc = load_scenario("walk")
+    planner = AqpPlanner(AqpOptions(num_qps=10))
+    full = planner.solve(full_horizon(sc))
+    mpc = RecedingHorizonMpc(sc, AqpPlanner(AqpOptions(num_qps=10)), sc.mass or 0.0)
+    x, v = sc.com_initial_position, sc.com_initial_velocity
+    executed = [x]
+    for i in range(sc.num_steps):
+        update = mpc.update(i * sc.dt, x, v)
+        x, v = update.plan.com[1], update.plan.com_vel[1]
+        executed.append(x)
+    ex = np.array(executed)
+    assert np.linalg.norm(ex - full.com, axis=1).max() < 0.05
+    np.testing.assert_allclose(ex[-1], sc.com_final_position, atol=1e-4)
+    assert mpc.failures == 0
+    h = full_horizon(sc)
+    acc = accelerations(ex, sc.com_initial_velocity, sc.dt)
+    k = sc.num_steps
+    oracle = check_balance(ex[:k], acc, h.contacts.points[:k], h.contacts.active[:k],
+                           h.mass, h.gravity)
+    assert oracle.relative().max() < 0.01
+
+
+def test_a_failed_update_keeps_the_previous_plan() -> None:
+    sc = load_scenario("walk")
+    mpc = RecedingHorizonMpc(sc, AqpPlanner(), sc.mass or 0.0,
+                             MpcOptions(forced_failures=frozenset({1})))
+    first = mpc.update(0.0, sc.com_initial_position, sc.com_initial_velocity)
+    second = mpc.update(0.1, first.plan.com[1], first.plan.com_vel[1])
+    assert not second.ok and "forced" in (second.reason or "")
+    assert second.plan is first.plan and mpc.failures == 1
+    third = mpc.update(0.2, first.plan.com[2], first.plan.com_vel[2])
+    assert third.ok and third.plan is not first.plan
+
+
+def test_non_finite_measurement_is_refused() -> None:
+    from mcwalk.errors import InputError
+
+    sc = load_scenario("walk")
+    mpc = RecedingHorizonMpc(sc, AqpPlanner(), sc.mass or 0.0)
+    with pytest.raises(InputError, match="non-finite"):
+        mpc.update(0.0, np.array([np.nan, 0.0, 0.6]), np.zeros(3))
+
+
+@pytest.mark.parametrize("planner", ["aqp", "fpp-sca"])
+def test_reference_between_ticks_is_consistent(planner: str) -> None:
+    sc = load_scenario("walk")
+    plan = make_planner(planner).solve(full_horizon(sc))
+    for i in (0, 7, 20, 44):
+        s = sample_plan(plan, float(plan.times[i]))
+        np.testing.assert_allclose(s.position, plan.com[i], atol=1e-9)
+    # The sampled velocity is the derivative of the sampled position.
+    h = 1e-5
+    for t in (0.33, 1.07, 2.51, 3.98):
+        a, b = sample_plan(plan, t - h), sample_plan(plan, t + h)
+        fd = (b.position - a.position) / (2 * h)
+        np.testing.assert_allclose(sample_plan(plan, t).velocity, fd, atol=1e-5)
+        fd_acc = (b.velocity - a.velocity) / (2 * h)
+        np.testing.assert_allclose(sample_plan(plan, t).acceleration, fd_acc, atol=1e-4)
+
+
+def test_terminal_target_comes_from_the_guide() -> None:
+    sc = replace(load_scenario("walk"))
+    mpc = RecedingHorizonMpc(sc, AqpPlanner(), sc.mass or 0.0)
+    mpc.update(0.0, sc.com_initial_position, sc.com_initial_velocity)
+    assert mpc.guide is not None
+    np.testing.assert_allclose(mpc.terminal_target(1.6), sample_plan(mpc.guide, 1.6).position)
+    np.testing.assert_allclose(mpc.terminal_target(4.5), sc.com_final_position)
