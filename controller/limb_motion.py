@@ -100,7 +100,11 @@ class LimbMotion:
                           False, swing_phase=float(np.clip(s, 0.0, 1.0)))
 
     def _swing_position(self, a: Phase, b: Phase, s: float) -> FloatArray:
-        """Up in the first 30 % of the swing, across in the middle, down in the last 30 %."""
+        """Up in the first 30 % of the swing, across from 10 % to 70 %, down in the last 30 %.
+
+        The horizontal motion ends before the descent, so that a foot that meets the
+        ground early is already above its placement.
+        """
         peak = max(a.position[2], b.position[2]) + self.options.lift_height
         if s < 0.3:
             z = a.position[2] + (peak - a.position[2]) * smoothstep(s / 0.3)
@@ -108,7 +112,7 @@ class LimbMotion:
             z = peak + (b.position[2] - peak) * smoothstep((s - 0.7) / 0.3)
         else:
             z = peak
-        xy = a.position[:2] + (b.position[:2] - a.position[:2]) * smoothstep((s - 0.15) / 0.7)
+        xy = a.position[:2] + (b.position[:2] - a.position[:2]) * smoothstep((s - 0.1) / 0.6)
         return np.array([xy[0], xy[1], z])
 
     @staticmethod

@@ -59,7 +59,7 @@ class IkOptions:
     posture_cost: float = 0.05
     posture_cost_upper: float = 2.0
     com_gain: float = 0.3
-    limb_gain: float = 0.5
+    limb_gain: float = 1.0
     torso_gain: float = 0.3
     damping: float = 1e-3
     solver: str = "daqp"

@@ -131,7 +131,8 @@ class ClosedLoop:
                              f"on the robot. Available contacts: "
                              f"{', '.join(names.CONTACT_SITE_OF)}")
         self.ik = WholeBodyIk(self.model, self.data.qpos.copy(), names.CONTACT_SITES,
-                              names.TORSO_BODY, names.LEGS, names.VELOCITY_LIMITS, o.ik)
+                              names.TORSO_BODY, names.LEGS, names.VELOCITY_LIMITS,
+                              o.ik)
         self.contact_sites = sites
         self.limbs = LimbMotion(scenario.contact_plan, o.limbs)
         key_options = scenario.planner_options.get(planner_name.replace("-", "_"), {})
