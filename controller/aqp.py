@@ -104,6 +104,9 @@ def _step_residuals(horizon: Horizon, com: FloatArray, alpha: FloatArray) -> Flo
 def alpha_step(horizon: Horizon, com: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Optimal multipliers for a fixed CoM trajectory: one NNLS per step, batched.
 
+    A contact with a force bound ``max_force`` (a hand) gets ``alpha_j <= F_j / |c_j - x|``
+    (an addition to (8): the limb cannot push harder); the x-step does not re-impose it.
+
     Returns:
         ``alpha``, shape (K+1, N) (row ``K`` is 0: (7) defines no acceleration there), and
         the per-step residuals ``||eps_i||``, in [N], shape (K,).
@@ -112,7 +115,14 @@ def alpha_step(horizon: Horizon, com: FloatArray) -> tuple[FloatArray, FloatArra
     acc = accelerations(com, horizon.com_velocity, horizon.dt)
     w = (horizon.contacts.points[:k] - com[:k, None, :]).transpose(0, 2, 1)  # (K, 3, N)
     b = horizon.mass * (horizon.gravity - acc)
-    sol = nnls3(w, b, horizon.contacts.active[:k])
+    upper = None
+    max_force = horizon.contacts.max_force
+    if np.isfinite(max_force).any():
+        # A limb's force bound |f_j| = alpha_j |c_j - x| <= F_j is a bound on alpha_j.
+        dist = np.linalg.norm(w, axis=1)  # (K, N)
+        upper = np.where(np.isfinite(max_force)[None, :],
+                         max_force[None, :] / np.maximum(dist, 1e-9), np.inf)
+    sol = nnls3(w, b, horizon.contacts.active[:k], upper)
     alpha = np.zeros((k + 1, horizon.contacts.num_points))
     alpha[:k] = sol.x
     return alpha, sol.residual

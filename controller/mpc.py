@@ -16,7 +16,8 @@ so that with ``K`` covering the whole scenario the first tick solves exactly the
 full-horizon problem. After the end, a holding horizon keeps the final position with zero
 terminal velocity.
 
-A tick that fails (a solver error, an infeasible plan, a non-finite result, an overrun of
+A planner error with a warm start is retried once from the planner's own initial guess. A
+tick that fails (a solver error, an infeasible plan, a non-finite result, an overrun of
 its time budget) keeps the previous plan (which is time-indexed, hence already shifted),
 and is counted.
 """
@@ -165,6 +166,12 @@ class RecedingHorizonMpc:
             plan = self.planner.solve(horizon, warm)
         except (SolverError, InfeasibleError) as exc:
             reason = f"{type(exc).__name__}: {exc}"
+            if warm is not None:  # a poor warm start can mislead a local method: retry cold
+                try:
+                    plan = self.planner.solve(horizon, None)
+                    reason = None
+                except (SolverError, InfeasibleError) as again:
+                    reason = f"{type(again).__name__}: {again}"
         solve_ms = (time.perf_counter() - start) * 1e3
         if plan is not None:
             if not (np.isfinite(plan.com).all() and np.isfinite(plan.com_vel).all()

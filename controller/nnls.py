@@ -116,34 +116,80 @@ def _solve_one(v: FloatArray, b: FloatArray, cols: NDArray[np.int64], x: FloatAr
 
 
 @njit(cache=True)  # type: ignore[untyped-decorator]
-def _solve_all(w: FloatArray, b: FloatArray, mask: BoolArray, x: FloatArray,
-               size: NDArray[np.int64], residual: FloatArray) -> None:
+def _solve_all(w: FloatArray, b: FloatArray, mask: BoolArray, upper: FloatArray,
+               x: FloatArray, size: NDArray[np.int64], residual: FloatArray) -> None:
     num_t, _, n = w.shape
     v = np.empty((n, 3))
     cols = np.empty(n, dtype=np.int64)
+    bounded = np.empty(n, dtype=np.int64)
+    trial = np.empty(n)
+    rhs = np.empty(3)
     for t in range(num_t):
-        m = 0
+        nb = 0
         for c in range(n):
             v[c, 0], v[c, 1], v[c, 2] = w[t, 0, c], w[t, 1, c], w[t, 2, c]
-            if mask[t, c]:
-                cols[m] = c
-                m += 1
-        size[t] = _solve_one(v, b[t], cols[:m], x[t])
-        r0, r1, r2 = b[t, 0], b[t, 1], b[t, 2]
-        for c in range(n):
-            r0 -= w[t, 0, c] * x[t, c]
-            r1 -= w[t, 1, c] * x[t, c]
-            r2 -= w[t, 2, c] * x[t, c]
-        residual[t] = np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+            if mask[t, c] and upper[t, c] < np.inf:
+                bounded[nb] = c
+                nb += 1
+        best = np.inf
+        # Every subset of the bounded columns held at their bound; the others solved.
+        for combo in range(1 << nb):
+            rhs[0], rhs[1], rhs[2] = b[t, 0], b[t, 1], b[t, 2]
+            trial[:] = 0.0
+            m = 0
+            for c in range(n):
+                if not mask[t, c]:
+                    continue
+                held = False
+                for k in range(nb):
+                    if bounded[k] == c and (combo >> k) & 1:
+                        held = True
+                if held:
+                    trial[c] = upper[t, c]
+                    rhs[0] -= upper[t, c] * v[c, 0]
+                    rhs[1] -= upper[t, c] * v[c, 1]
+                    rhs[2] -= upper[t, c] * v[c, 2]
+                else:
+                    cols[m] = c
+                    m += 1
+            count = _solve_one(v, rhs, cols[:m], trial)
+            valid = True
+            for k in range(nb):
+                if trial[bounded[k]] > upper[t, bounded[k]] * (1.0 + 1e-9) + 1e-12:
+                    valid = False
+            if not valid:
+                continue
+            r0, r1, r2 = b[t, 0], b[t, 1], b[t, 2]
+            for c in range(n):
+                r0 -= w[t, 0, c] * trial[c]
+                r1 -= w[t, 1, c] * trial[c]
+                r2 -= w[t, 2, c] * trial[c]
+            res = np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+            if res < best - 1e-12:
+                best = res
+                x[t, :] = trial
+                size[t] = count
+                residual[t] = res
+            if best <= 1e-12:
+                break
 
 
-def nnls3(w: FloatArray, b: FloatArray, mask: BoolArray) -> BatchedNnlsResult:
-    """Solve ``min_{x_t >= 0, x_t[~mask_t] = 0} ||b_t - W_t x_t||`` for every ``t``.
+def nnls3(w: FloatArray, b: FloatArray, mask: BoolArray,
+          upper: FloatArray | None = None) -> BatchedNnlsResult:
+    """Solve ``min_{0 <= x_t <= u_t, x_t[~mask_t] = 0} ||b_t - W_t x_t||`` for every ``t``.
+
+    Upper bounds (a hand's force limit) are handled exactly by enumeration: for every
+    subset of the bounded columns held at their bound, the others are solved as an NNLS,
+    and the best solution that respects every bound is kept. (If the optimum has a set
+    ``U`` of columns at their bound, the subset ``U`` yields it; the set of optima is
+    convex, so a bound crossed by one optimum is met exactly by another.) The cost doubles
+    per bounded column: meant for a hand or two.
 
     Args:
         w: Matrices ``W_t`` with 3 rows, shape (T, 3, N).
         b: Right-hand sides, shape (T, 3).
         mask: Which columns exist in each problem, shape (T, N).
+        upper: Upper bounds, shape (T, N) (``inf``: none); default: none.
 
     Returns:
         The solutions and residuals.
@@ -157,5 +203,11 @@ def nnls3(w: FloatArray, b: FloatArray, mask: BoolArray) -> BatchedNnlsResult:
     x = np.zeros((num_t, n))
     size = np.zeros(num_t, dtype=np.int64)
     residual = np.zeros(num_t)
-    _solve_all(w, b, mask, x, size, residual)
+    ub = (np.full((num_t, n), np.inf) if upper is None
+          else np.ascontiguousarray(np.broadcast_to(upper, (num_t, n)), dtype=np.float64))
+    if (ub < 0).any() or np.isnan(ub).any():
+        raise ValueError("nnls3: upper bounds must be >= 0")
+    if int((mask & np.isfinite(ub)).sum(axis=1).max(initial=0)) > 6:
+        raise ValueError("nnls3: at most 6 bounded columns per problem")
+    _solve_all(w, b, mask, ub, x, size, residual)
     return BatchedNnlsResult(x=x, residual=residual, support_size=size)

@@ -142,3 +142,22 @@ def test_options_reject_unknown_keys() -> None:
 
     with pytest.raises(InputError, match="num_qps"):
         AqpOptions.from_mapping({"num_qp": 3})
+
+
+def test_hand_force_bound_is_respected(horizons: dict[str, Horizon]) -> None:
+    from dataclasses import replace
+
+    h = horizons["walk-hand"]
+    c = h.contacts
+    hand = int(np.flatnonzero(np.array(c.kinds) == "point")[0])
+    col = int(np.flatnonzero(c.contact_of_point == hand)[0])
+    free = _solve(h)
+    force_free = free.alpha[:, col] * np.linalg.norm(c.points[:, col] - free.com, axis=1)
+    bound = 0.5 * float(force_free.max())
+    max_force = c.max_force.copy()
+    max_force[col] = bound
+    bounded = _solve(replace(h, contacts=replace(c, max_force=max_force)))
+    k = h.num_steps
+    force = bounded.alpha[:k, col] * np.linalg.norm(c.points[:k, col] - bounded.com[:k], axis=1)
+    assert force.max() <= bound * 1.01
+    assert force.max() >= 0.5 * bound  # the hand still helps
