@@ -31,7 +31,7 @@ from typing import Any
 
 import foxglove
 import numpy as np
-from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
+from foxglove.channels import SceneUpdateChannel
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Vector3
 
@@ -105,7 +105,10 @@ class Recorder:
         for name, data in attachments.items():
             self._writer.attach(log_time=0, create_time=0, name=name,
                                 media_type=media_type(name), data=bytes(data))
-        self._tf = FrameTransformsChannel(topics.TF, context=self._context)
+        # A plain channel with Foxglove's own schema: it takes both the messages encoded
+        # here and the ones :class:`~mcwalk.sim.tf_encoding.FrameTransformsEncoder` makes.
+        self._tf = foxglove.Channel(topics.TF, schema=FrameTransforms.get_schema(),
+                                    message_encoding="protobuf", context=self._context)
         self._scene = SceneUpdateChannel(topics.SCENE, context=self._context)
         self._json: dict[str, foxglove.Channel] = {
             topic: foxglove.Channel(
@@ -162,7 +165,19 @@ class Recorder:
                 translation=Vector3(x=float(pl[0]), y=float(pl[1]), z=float(pl[2])),
                 rotation=Quaternion(x=float(ql[0]), y=float(ql[1]), z=float(ql[2]),
                                     w=float(ql[3]))))
-        self._tf.log(FrameTransforms(transforms=transforms), log_time=log_time)
+        self._tf.log(FrameTransforms(transforms=transforms).encode(), log_time=log_time)
+
+    def tf_encoded(self, t: float, message: bytes) -> None:
+        """Log ``/tf`` from an already encoded ``foxglove.FrameTransforms`` (protobuf).
+
+        Args:
+            t: Simulation time, in [s] (the transforms' stamps should be this time).
+            message: The encoded message, e.g. from
+                :class:`~mcwalk.sim.tf_encoding.FrameTransformsEncoder`.
+        """
+        if self._closed:
+            raise ValueError(f"recorder of {self.path} is closed")
+        self._tf.log(message, log_time=_ns(t))
 
     def joint_states(self, t: float, names: Sequence[str], positions: ArrayLike,
                      velocities: ArrayLike, efforts: ArrayLike) -> None:

@@ -5,7 +5,9 @@ Nothing is installed at import: the command line wraps a run in
 (which writes the summary section, so the file is intact and indexed), puts the previous
 handlers back and hands the signal on to them: SIGINT then raises ``KeyboardInterrupt`` as
 usual (Python exits with the conventional status 130 / ``-SIGINT``), and SIGTERM under the
-default disposition ends the process with status 143 / ``-SIGTERM``.
+default disposition ends the process with status 143 / ``-SIGTERM``. A signal the process
+ignores (``SIG_IGN``, e.g. SIGINT in a job started with ``&`` by a non-interactive shell) is
+left as it is, and does not close the recorder: the run goes on and writes on.
 """
 
 from __future__ import annotations
@@ -52,12 +54,14 @@ def install_signal_handlers(recorder: Closable) -> Iterator[None]:
         handler = previous[signum]
         if callable(handler):
             handler(signum, frame)  # SIGINT: default_int_handler raises KeyboardInterrupt
-        elif handler == signal.SIG_DFL:
-            signal.raise_signal(signum)  # die of the signal, with its conventional status
-        # SIG_IGN or unknown (set from C): ignore it, as the process did before
+        else:
+            signal.raise_signal(signum)  # SIG_DFL: die of the signal, conventional status
 
     for sig in HANDLED_SIGNALS:
-        signal.signal(sig, handle)
+        # Only where the signal would end the run: an ignored one (SIG_IGN) or one handled
+        # from C (None) keeps its disposition, and the recorder stays open.
+        if previous[sig] == signal.SIG_DFL or callable(previous[sig]):
+            signal.signal(sig, handle)
     try:
         yield
     finally:

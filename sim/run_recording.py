@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -41,9 +41,11 @@ from mcwalk.controller.balance import check_balance, projected_zmp
 from mcwalk.controller.horizon import Horizon
 from mcwalk.controller.mpc import MpcUpdate
 from mcwalk.controller.plan import Plan
+from mcwalk.controller.scenario import Scenario
 from mcwalk.sim import log_topics as topics
 from mcwalk.sim.loop import ClosedLoop
-from mcwalk.sim.recorder import Frame, Recorder
+from mcwalk.sim.recorder import Recorder
+from mcwalk.sim.tf_encoding import FrameTransformsEncoder
 
 WORLD_FRAME = "world"
 BASE_FRAME = "base"
@@ -77,8 +79,25 @@ class _PlanView:
     active: np.ndarray  # (K+1, C) whether each contact is active
     points: np.ndarray  # (K+1, N, 3) contact points [m]
     owner: np.ndarray  # (N,) index of the contact of each point
-    residual: np.ndarray  # (K+1,) oracle residual [N] (NaN where acc is undefined)
+    active_points: np.ndarray  # (K+1, N) whether each point is active
+    mass: float  # [kg]
+    gravity: np.ndarray  # (3,) [m/s^2]
     support_height: np.ndarray  # (K+1,) [m]
+    residuals: dict[int, float] = field(default_factory=dict)
+
+    def residual(self, i: int) -> float:
+        """The balance oracle's residual at plan instant ``i``, in [N] (NaN: no acceleration).
+
+        Computed on demand and kept: an NNLS costs ~30 us, and the taps between two MPC
+        ticks only visit an instant or two of the plan.
+        """
+        if i not in self.residuals:
+            plan = self.plan
+            self.residuals[i] = (float(check_balance(
+                plan.com[i:i + 1], plan.com_acc[i:i + 1], self.points[i:i + 1],
+                self.active_points[i:i + 1], self.mass, self.gravity).residual[0])
+                if plan.acc_defined[i] else float("nan"))
+        return self.residuals[i]
 
     def index(self, t: float) -> int:
         """The plan instant nearest to ``t`` [s]."""
@@ -90,8 +109,20 @@ class _PlanView:
         return [self.points[i, self.owner == c] for c in range(self.active.shape[1])]
 
 
-def _plan_view(plan: Plan, horizon: Horizon) -> _PlanView:
-    samples = horizon.contacts
+def _plan_view(plan: Plan, horizon: Horizon, scenario: Scenario) -> _PlanView:
+    """The per-instant quantities of ``plan``.
+
+    Args:
+        plan: The plan in use.
+        horizon: The problem of the tick; its contacts are the plan's when its instants are
+            (otherwise the plan is older, or the MPC's full-horizon guide, and the contacts
+            are sampled from ``scenario``'s contact plan at the plan's instants).
+        scenario: The MPC's scenario.
+    """
+    if np.array_equal(horizon.contacts.times, plan.times):
+        samples = horizon.contacts
+    else:
+        samples = scenario.contact_plan.sample(plan.times)
     num_contacts = len(samples.names)
     alpha = plan.alpha
     if alpha is None:  # a planner without multipliers: the oracle's best ones
@@ -101,12 +132,11 @@ def _plan_view(plan: Plan, horizon: Horizon) -> _PlanView:
     owner = np.eye(num_contacts)[samples.contact_of_point]  # (N, C)
     forces = np.einsum("knd,nc->kcd", per_point, owner)
     active = (samples.active.astype(float) @ owner) > 0
-    residual = check_balance(plan.com, plan.com_acc, samples.points, samples.active,
-                             horizon.mass, horizon.gravity).residual
-    residual = np.where(plan.acc_defined, residual, np.nan)
-    return _PlanView(plan=plan, t0=float(plan.times[0]), dt=float(horizon.dt), forces=forces,
+    dt = float(plan.times[1] - plan.times[0])
+    return _PlanView(plan=plan, t0=float(plan.times[0]), dt=dt, forces=forces,
                      active=active, points=samples.points, owner=samples.contact_of_point,
-                     residual=residual,
+                     active_points=samples.active, mass=float(horizon.mass),
+                     gravity=np.asarray(horizon.gravity, dtype=float),
                      support_height=np.asarray(samples.support_height, dtype=float))
 
 
@@ -143,7 +173,8 @@ class RunRecorder:
         self._bodies = np.arange(1, m.nbody)
         self._child_names = [BASE_FRAME if b == root else m.body(int(b)).name
                              for b in self._bodies]
-        self._parent_names = [WORLD_FRAME] * len(self._child_names)
+        self._tf_encoder = FrameTransformsEncoder([WORLD_FRAME] * len(self._child_names),
+                                                  self._child_names)
         self._joint_names = [m.joint(int(j)).name for j in loop.ctrl_joint]
         contacts = loop.scenario.contact_plan.contacts
         self._contact_names = [c.name for c in contacts]
@@ -160,7 +191,7 @@ class RunRecorder:
         if not self._setup_done:
             self._setup(loop)
         if self._view is None or update.plan is not self._view.plan:
-            self._view = _plan_view(update.plan, update.horizon)
+            self._view = _plan_view(update.plan, update.horizon, loop.mpc.scenario)
         plan, rec, t = update.plan, self.recorder, loop.t
         stats = plan.stats
         rec.com_plan(t, plan.times, plan.com)
@@ -220,10 +251,8 @@ class RunRecorder:
     def _log_tf(self, loop: ClosedLoop, t: float) -> None:
         d = loop.data
         quat = d.xquat[self._bodies][:, [1, 2, 3, 0]]  # wxyz -> xyzw
-        frames: list[Frame] = list(zip(self._parent_names, self._child_names,
-                                       d.xpos[self._bodies].tolist(), quat.tolist(),
-                                       strict=True))
-        self.recorder.tf(t, frames)
+        message = self._tf_encoder.encode(int(round(t * 1e9)), d.xpos[self._bodies], quat)
+        self.recorder.tf_encoded(t, message)
 
     def _zmp(self, loop: ClosedLoop, t: float, acceleration: np.ndarray) -> np.ndarray | None:
         """The projected ZMP (10) of the measured CoM and a CoM acceleration [m/s^2]."""
@@ -258,7 +287,7 @@ class RunRecorder:
         self.recorder.contacts(t, self._contact_names, planned, measured,
                                active=view.active[i].tolist(), positions=sites,
                                polygons=polygons)
-        self.recorder.balance(t, loop.dldt, float(view.residual[i]))
+        self.recorder.balance(t, loop.dldt, view.residual(i))
         self._last_contacts_t = t
 
     def _log_scene(self, loop: ClosedLoop, t: float, zmp: np.ndarray | None) -> None:
