@@ -119,6 +119,8 @@ def ensure_robot(force: bool = False) -> RobotFiles:
                     "example_robot_data": source.version, "urdf": str(source.urdf),
                     "variants": sorted(VARIANTS)}
         (staging / _COMPLETE).write_text(json.dumps(manifest, indent=2) + "\n")
+        if (files.directory / _COMPLETE).is_file() and not force:
+            return files  # a concurrent build finished first: never delete what it may read
         if files.directory.exists():
             shutil.rmtree(files.directory)
         try:

@@ -49,7 +49,7 @@ class LoopOptions:
     ik_period: float = 0.004
     horizon_steps: int = 16
     settle_time: float = 1.0
-    k_dcm: float = 0.5
+    k_dcm: float = 1.0
     ik: IkOptions = field(default_factory=IkOptions)
     limbs: LimbMotionOptions = field(default_factory=LimbMotionOptions)
     forced_mpc_failures: frozenset[int] = field(default_factory=frozenset)
@@ -274,7 +274,7 @@ class ClosedLoop:
             self.t = step * self.model.opt.timestep
             if step % self.n_ik == 0:
                 self.measure()
-                if step % self.n_mpc == 0 and self.t <= self.scenario.duration + 1e-9:
+                if step % self.n_mpc == 0:  # after the end: holding horizons
                     update = self.mpc_tick()
                     if observer is not None:
                         observer.on_mpc(self, update)

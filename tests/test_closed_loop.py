@@ -33,8 +33,6 @@ def _check(summary: dict[str, Any]) -> None:
 
 
 NOT_YET = {
-    ("walk", "aqp"): "torso yaw reaches about 12 deg (hip yaw servos saturate)",
-    ("walk", "fpp-sca"): "torso yaw reaches about 46 deg, a foot lands 12 cm off",
     ("walk-hand", "aqp"): "no closed-loop variant reaches the wall without the elbow "
                           "touching it",
     ("walk-hand", "fpp-sca"): "as walk-hand with aqp",
