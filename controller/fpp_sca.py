@@ -155,23 +155,27 @@ class FppScaPlanner:
         bad_slack = step_slack > o.slack_limit(float(np.linalg.norm(g)))
         bad = np.flatnonzero(bad_oracle | bad_slack)
         max_slack = float(slack.max(initial=0.0))
+        message = ""
         if bad.size:
             worst = int(bad[np.argmax(residual[bad])])
-            raise InfeasibleError(
+            message = (
                 f"fpp-sca: no balanced plan after {len(j2_hist)} successions: steps "
                 f"{bad.tolist()} stay infeasible (oracle residual up to "
                 f"{residual[worst]:.3g} N = {100 * residual[worst] / check.weight:.2g}% of "
                 f"M|g| at step {worst}, t = {horizon.times[worst]:.2f} s; slack up to "
-                f"{step_slack[bad].max():.3g} m/s^2)",
-                bad.tolist(), [float(residual[i]) for i in bad])
+                f"{step_slack[bad].max():.3g} m/s^2)")
+            if o.on_infeasible == "raise":
+                raise InfeasibleError(message, bad.tolist(), [float(residual[i]) for i in bad])
         stats = SolveStats(
-            planner=self.name, status="solved", feasible=True, qp_solves=len(j2_hist),
+            planner=self.name, status="infeasible" if bad.size else "solved",
+            feasible=not bad.size, qp_solves=len(j2_hist),
             iterations=iterations, solve_ms=1e3 * (time.perf_counter() - start),
             objective_history=tuple(j2_hist), slack_history=tuple(slack_hist),
             max_slack=max_slack,
             extra={"succession_ms": ms_hist, "facets": facets.count,
                    "solver_rebuilds": rebuilds, "slack_penalty": o.slack_penalty,
-                   "generators": o.generators,
+                   "generators": o.generators, "infeasible_steps": bad.tolist(),
+                   "message": message,
                    "balance_residual_max": float(residual[1:].max(initial=0.0)),
                    "balance_residual_max_rel": float(residual[1:].max(initial=0.0)
                                                      / check.weight)})

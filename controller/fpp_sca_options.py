@@ -42,6 +42,10 @@ class FppScaOptions:
         min_clearance: Addition to (13), in [m]: the CoM stays at least this far out of
             every active contact's surface (``n_j . (x - c_j) >= min_clearance``, the
             half-space part of the friction-cone assumption behind (4)); ``None``: off.
+        on_infeasible: ``raise`` an :class:`~mcwalk.errors.InfeasibleError` when steps stay
+            unbalanced, or ``return`` the last succession's plan marked infeasible (the MPC:
+            from a measured state that no plan can balance at once, the plan that violates
+            balance least is still the best next command).
         clarabel_settings: Overrides of Clarabel's settings (e.g. ``{"max_iter": 50}``).
     """
 
@@ -59,6 +63,7 @@ class FppScaOptions:
     method: str = "socp"
     min_clearance: float | None = 0.1
     clarabel_settings: Mapping[str, Any] | None = None
+    on_infeasible: str = "raise"
 
     def __post_init__(self) -> None:
         for name in ("q_tracking", "slack_weight", "relative_tolerance", "balance_tolerance"):
@@ -73,6 +78,9 @@ class FppScaOptions:
                 or self.max_successions < 1:
             raise InputError(f"fpp-sca option 'max_successions' must be an integer >= 1, "
                              f"got {self.max_successions!r}")
+        if self.on_infeasible not in ("raise", "return"):
+            raise InputError(f"fpp-sca option 'on_infeasible' must be one of raise, return, "
+                             f"got {self.on_infeasible!r}")
         for name, choices in (("slack_penalty", SLACK_PENALTIES), ("terminal", TERMINAL_MODES),
                               ("generators", GENERATOR_CHOICES), ("method", METHODS)):
             if getattr(self, name) not in choices:

@@ -30,6 +30,21 @@ def smoothstep(s: float) -> float:
     return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
 
 
+def hand_rotation(normal: FloatArray) -> FloatArray:
+    """Hand frame whose x axis (along the forearm) points into the surface, z up.
+
+    Reaching a wall with the forearm across it, rather than along it, keeps the elbow off
+    the wall (a body other than a hand touching the world is a fall).
+    """
+    x = -np.asarray(normal, dtype=float)
+    up = np.array([0.0, 0.0, 1.0])
+    z = up - up.dot(x) * x
+    if np.linalg.norm(z) < 1e-6:  # a horizontal surface: forearm vertical, z forward
+        z = np.array([1.0, 0.0, 0.0]) - x[0] * x
+    z /= np.linalg.norm(z)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
 @dataclass(frozen=True)
 class LimbTarget:
     """Where a limb's contact frame should be.
@@ -126,7 +141,7 @@ class LimbMotion:
         for phase in contact.phases:
             if phase.start - o.approach_time <= t <= phase.end + o.approach_time:
                 n = phase.normal / np.linalg.norm(phase.normal)
-                rotation = rotation_from_normal(n, phase.yaw)
+                rotation = hand_rotation(n)
                 if phase.start < t < phase.end or (phase.start <= TIME_EPS and t <= phase.end):
                     depth = o.hand_radius - o.press_depth
                     return LimbTarget(phase.position + depth * n, rotation, True)

@@ -45,7 +45,11 @@ class MpcOptions:
 
     Attributes:
         horizon_steps: ``K``, the number of planner steps per horizon.
-        budget_ms: Time budget of one update, in [ms]; an overrun counts as a failure.
+        budget_ms: Time budget of one update, in [ms]; an overrun counts as a failure and
+            keeps the previous plan. In simulation this makes a run depend on the machine's
+            load (and breaks determinism), so the loop sets it far above the tick period
+            and reports the updates slower than the tick separately (``overruns``).
+        tick_ms: The tick period, in [ms]: updates slower than this are counted.
         forced_failures: Test hook: tick indices whose update is declared failed.
         warm_start: Start each tick from the previous plan shifted (else from the
             planner's own initial guess: AQP's straight line, FPP-SCA's zero jerk).
@@ -57,6 +61,7 @@ class MpcOptions:
     warm_start: bool = True
     reject_unbalanced: bool = True
     budget_ms: float = 100.0
+    tick_ms: float = 100.0
     forced_failures: frozenset[int] = field(default_factory=frozenset)
 
     def __post_init__(self) -> None:
@@ -108,6 +113,7 @@ class RecedingHorizonMpc:
         self.tick = 0
         self.failures = 0
         self.unbalanced = 0
+        self.overruns = 0
         self.updates: list[MpcUpdate] = []
 
     def terminal_target(self, t_end: float) -> FloatArray:
@@ -173,6 +179,8 @@ class RecedingHorizonMpc:
                 except (SolverError, InfeasibleError) as again:
                     reason = f"{type(again).__name__}: {again}"
         solve_ms = (time.perf_counter() - start) * 1e3
+        if solve_ms > self.options.tick_ms:
+            self.overruns += 1
         if plan is not None:
             if not (np.isfinite(plan.com).all() and np.isfinite(plan.com_vel).all()
                     and np.isfinite(plan.com_acc).all()):

@@ -32,6 +32,8 @@ class IkOptions:
         foot_position_cost: Foot task position cost, in [cost]/[m].
         foot_orientation_cost: Foot task orientation cost, in [cost]/[rad].
         hand_position_cost: Hand task position cost, in [cost]/[m].
+        hand_orientation_cost: Cost on the direction of the forearm (rotations about the
+            hand's own x axis are free), in [cost]/[rad].
         torso_orientation_cost: Torso orientation cost, in [cost]/[rad].
         posture_cost: Posture task cost of the legs, in [cost]/[rad].
         posture_cost_upper: Posture cost of the trunk, head and arms, in [cost]/[rad]: the
@@ -55,6 +57,7 @@ class IkOptions:
     foot_position_cost: float = 30.0
     foot_orientation_cost: float = 10.0
     hand_position_cost: float = 30.0
+    hand_orientation_cost: float = 2.0
     torso_orientation_cost: float = 2.0
     posture_cost: float = 0.05
     posture_cost_upper: float = 2.0
@@ -175,7 +178,8 @@ class WholeBodyIk:
                 task.set_orientation_cost(o.foot_orientation_cost)
             else:
                 task.set_position_cost(o.hand_position_cost)
-                task.set_orientation_cost(0.0)
+                task.set_orientation_cost([0.0, o.hand_orientation_cost,
+                                           o.hand_orientation_cost])
             task.set_target(mink.SE3.from_rotation_and_translation(
                 mink.SO3.from_matrix(target.rotation), target.position))
             tasks.append(task)

@@ -44,6 +44,10 @@ class LoopOptions:
         reject_unbalanced: Keep the previous plan when a new one is not balanced.
         velocity_filter_tau: Time constant of a first-order low-pass filter on the
             measured CoM velocity given to the MPC, in [s] (0: none).
+        disturbance: Pushes, model mismatch, noise and delay (robustness campaigns).
+        mpc_budget_ms: An MPC update slower than this is discarded, in [ms]. Far above the
+            100 ms tick by default, so that a run does not depend on the machine's load;
+            updates slower than the tick are reported as ``mpc_overruns``.
     """
 
     ik_period: float = 0.004
@@ -56,6 +60,25 @@ class LoopOptions:
     warm_start: bool = True
     reject_unbalanced: bool = True
     velocity_filter_tau: float = 0.05
+    mpc_budget_ms: float = 2000.0
+    disturbance: Disturbance | None = None
+
+
+class Disturbance(Protocol):
+    """What a robustness campaign may do to a run (see :mod:`mcwalk.sim.disturbances`)."""
+
+    def configure(self, loop: ClosedLoop) -> None:
+        """Change the simulation (friction) or the controller's model (mass), once.
+
+        Called after the model and the twin are loaded, before the controller is built.
+        """
+
+    def before_step(self, loop: ClosedLoop) -> None:
+        """Before every physics step: apply external forces (``data.xfrc_applied``)."""
+
+    def corrupt(self, loop: ClosedLoop, com: np.ndarray,
+                com_vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The CoM position and velocity the controller measures (noise, offset, delay)."""
 
 
 class LoopObserver(Protocol):
@@ -117,6 +140,9 @@ class ClosedLoop:
         self.twin = load_twin(scenario.robot_variant)
         self.mass = self.twin.total_mass if scenario.mass is None else float(scenario.mass)
         self.names = names
+        self.t = 0.0
+        if o.disturbance is not None:
+            o.disturbance.configure(self)
         self.n_ik = max(1, int(round(o.ik_period / self.model.opt.timestep)))
         self.n_mpc = int(round(scenario.dt / self.model.opt.timestep))
         if abs(self.n_mpc * self.model.opt.timestep - scenario.dt) > 1e-9:
@@ -138,7 +164,8 @@ class ClosedLoop:
         key_options = scenario.planner_options.get(planner_name.replace("-", "_"), {})
         self.mpc = RecedingHorizonMpc(
             scenario, make_planner(planner_name, key_options), self.mass,
-            MpcOptions(horizon_steps=o.horizon_steps, budget_ms=scenario.dt * 1e3,
+            MpcOptions(horizon_steps=o.horizon_steps, budget_ms=o.mpc_budget_ms,
+                       tick_ms=scenario.dt * 1e3,
                        forced_failures=o.forced_mpc_failures, warm_start=o.warm_start,
                        reject_unbalanced=o.reject_unbalanced))
         self.fall = FallDetector(self.model, names.PELVIS_BODY, names.TORSO_BODY,
@@ -155,8 +182,8 @@ class ClosedLoop:
         self.force_limit = np.abs(self.model.actuator_forcerange[:, 1])
         self.metrics = RunMetrics()
         self.fell: str | None = None
-        self.t = 0.0
         self.com = np.zeros(3)
+        self.com_true = np.zeros(3)
         self.com_vel = np.zeros(3)
         self.com_vel_filtered = np.zeros(3)
         self.angular_momentum = np.zeros(3)
@@ -169,8 +196,12 @@ class ClosedLoop:
     def measure(self) -> None:
         """Update the measured centroidal state from the Pinocchio twin."""
         state = self.twin.from_mujoco_state(self.data.qpos, self.data.qvel)
+        self.com_true = state.position_com_in_world
         self.com = state.position_com_in_world
         self.com_vel = state.velocity_com_in_world
+        if self.options.disturbance is not None:
+            self.com, self.com_vel = self.options.disturbance.corrupt(self, self.com,
+                                                                      self.com_vel)
         tau = self.options.velocity_filter_tau
         if tau > 0.0 and self.t > 0.0:
             w = self.options.ik_period / (tau + self.options.ik_period)
@@ -246,7 +277,7 @@ class ClosedLoop:
     def _accumulate(self) -> None:
         m = self.metrics
         ref = self.mpc.reference(self.t)
-        m.com_errors.append(float(np.linalg.norm(self.com - ref.position)))
+        m.com_errors.append(float(np.linalg.norm(self.com_true - ref.position)))
         if self.t > self.options.ik_period * 2:
             m.max_dldt = max(m.max_dldt, float(np.linalg.norm(self.dldt)))
         torque = np.abs(self.data.actuator_force) / self.force_limit
@@ -287,6 +318,8 @@ class ClosedLoop:
                     break
                 if progress is not None and step % (self.n_mpc * 5) == 0:
                     progress(self.t, total)
+            if self.options.disturbance is not None:
+                self.options.disturbance.before_step(self)
             start = time.perf_counter()
             mujoco.mj_step(self.model, self.data)
             self.metrics.physics_s += time.perf_counter() - start
@@ -326,11 +359,12 @@ class ClosedLoop:
             "mpc_updates": len(self.mpc.updates),
             "mpc_failures": self.mpc.failures,
             "mpc_unbalanced": self.mpc.unbalanced,
+            "mpc_overruns": self.mpc.overruns,
             "mpc_solve_ms": pct(m.mpc_ms),
             "ik_solve_ms": pct(m.ik_ms),
             "com_tracking_rmse_m": float(np.sqrt(np.mean(np.square(m.com_errors))))
             if m.com_errors else 0.0,
-            "final_com_error_m": float(np.linalg.norm(self.com - final_com)),
+            "final_com_error_m": float(np.linalg.norm(self.com_true - final_com)),
             "final_foot_error_m": max(final_feet) if final_feet else 0.0,
             "max_angular_momentum_rate": m.max_dldt,
             "peak_torque_ratio": m.peak_torque_ratio,

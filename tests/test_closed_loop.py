@@ -60,7 +60,7 @@ def test_walk_aqp_does_not_fall_and_ends_in_place() -> None:
     assert not s["fell"], s["fall_reason"]
     assert s["final_com_error_m"] <= 0.05
     assert s["final_foot_error_m"] <= 0.02
-    assert s["mpc_updates"] == 46
+    assert s["mpc_updates"] == 55  # 10 Hz over the 4.5 s and the 1 s settle time
     assert 0.0 < s["com_tracking_rmse_m"] < 0.05
     for key in ("peak_torque_ratio", "peak_velocity_ratio", "max_angular_momentum_rate"):
         assert np.isfinite(s[key]) and s[key] > 0.0
