@@ -184,7 +184,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     """Summary, plots, video, repair and re-run check of an MCAP log."""
-    if args.video:
+    if args.video or args.gif or args.frame:
         _enable_headless_gl()
     from mcwalk.sim.log_reader import read_log
     from mcwalk.sim.replay import summarize
@@ -215,6 +215,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
         video = render_video(log, Path(args.video))
         info["video"] = str(video.path)
         notes.append(f"video: {video.path} ({video.frames} frames at {video.fps:g} fps)")
+    if args.gif:
+        from mcwalk.sim.replay_video import render_gif
+
+        gif = render_gif(log, Path(args.gif))
+        info["gif"] = str(gif.path)
+        notes.append(f"gif: {gif.path} ({gif.frames} frames at {gif.fps:g} fps, "
+                     f"{gif.size_bytes / 1e6:.2f} MB)")
+    if args.frame:
+        from mcwalk.sim.replay_video import render_frame
+
+        info["frame"] = str(render_frame(log, Path(args.frame), args.frame_time))
+        notes.append(f"frame: {info['frame']}")
     code = EXIT_OK
     if args.verify:
         from mcwalk.sim.run_session import ProgressBar
@@ -258,7 +270,7 @@ def _print_replay(info: dict[str, Any]) -> None:
     rmse = info["com_tracking_rmse_m"]
     if rmse is not None:
         print(f"  CoM tracking RMSE {rmse * 100:.1f} cm")
-    for key in ("plots", "video", "repaired"):
+    for key in ("plots", "video", "gif", "frame", "repaired"):
         if key in info:
             print(f"  {key}: {info[key]}")
 
@@ -326,6 +338,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object last")
     p.add_argument("--video", metavar="FILE.mp4", help="render an MP4 (headless, 30 fps)")
     p.add_argument("--plot", metavar="DIR", help="write PNG plots into DIR")
+    p.add_argument("--gif", metavar="FILE.gif", help="render a small looping GIF (< 3 MB)")
+    p.add_argument("--frame", metavar="FILE.png", help="render one frame as a PNG")
+    p.add_argument("--frame-time", type=float, default=None, metavar="SECONDS",
+                   help="simulation time of --frame (default: mid-run)")
     p.add_argument("--repair", metavar="OUT.mcap", help="write a valid indexed copy")
     p.add_argument("--verify", action="store_true",
                    help="re-run from the log's attachments and compare the trajectory")

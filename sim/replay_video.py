@@ -224,3 +224,27 @@ def render_gif(log: LogData, out_path: str | Path, fps: float = 10.0, width: int
             return VideoResult(path=out, frames=len(kept), fps=fps / stride,
                                size_bytes=out.stat().st_size)
     raise LogError(f"{out}: the GIF stays over {max_bytes} bytes; use a smaller size")
+
+
+def render_frame(log: LogData, out_path: str | Path, t: float | None = None, width: int = 640,
+                 height: int = 480) -> Path:
+    """Write one PNG frame of the run at simulation time ``t`` in [s] (default: mid-run).
+
+    Raises:
+        LogError: The log cannot be rendered (see :func:`iter_frames`).
+    """
+    from PIL import Image
+
+    fps = 30.0
+    qpos = log.topic(topics.QPOS)
+    if not len(qpos):
+        raise LogError(f"{log.path}: no {topics.QPOS} messages to replay")
+    start, end = float(qpos.times[0]), float(qpos.times[-1])
+    when = 0.5 * (start + end) if t is None else min(max(float(t), start), end)
+    target = int(round((when - start) * fps))
+    for k, frame in enumerate(iter_frames(log, fps, width, height)):
+        if k >= target:
+            out = Path(out_path)
+            Image.fromarray(frame).save(out)
+            return out
+    raise LogError(f"{log.path}: no frame at t = {when:.3f} s")

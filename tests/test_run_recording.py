@@ -21,9 +21,9 @@ import pytest
 from mcap.reader import make_reader
 
 from mcwalk.sim import log_topics as topics
-from mcwalk.sim.loop import LoopOptions
-from mcwalk.sim.run_provenance import options_from_json, options_to_json
-from mcwalk.sim.run_recording import RecordingRates
+
+# MuJoCo is imported inside the tests, not here: its GL backend is fixed at its first
+# import, and tests/test_recorder.py renders video (MUJOCO_GL=egl set by replay_video).
 
 IK_RATE_HZ = 250.0  # LoopOptions().ik_period = 4 ms
 
@@ -95,6 +95,10 @@ def _transforms(message: bytes) -> list[dict[str, Any]]:
 
 
 def test_round_trip_with_the_plain_mcap_reader(walk_run: tuple[Path, dict[str, Any]]) -> None:
+    from mcwalk.sim.loop import LoopOptions
+    from mcwalk.sim.run_provenance import options_from_json
+    from mcwalk.sim.run_recording import RecordingRates
+
     path, summary = walk_run
     assert summary["log"] == str(path) and list(summary)[-1] == "log"
     schemas: dict[str, str] = {}
@@ -284,6 +288,8 @@ def test_verify_needs_run_metadata(tmp_path: Path) -> None:
 
 def test_loop_options_round_trip() -> None:
     from mcwalk.controller.limb_motion import LimbMotionOptions
+    from mcwalk.sim.loop import LoopOptions
+    from mcwalk.sim.run_provenance import options_from_json, options_to_json
 
     options = LoopOptions(settle_time=0.25, k_dcm=0.7, forced_mpc_failures=frozenset({3, 1}),
                           limbs=LimbMotionOptions(lift_height=0.08))
