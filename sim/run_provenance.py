@@ -74,8 +74,15 @@ def run_attachments(scenario: Scenario) -> dict[str, bytes]:
             **model_files(scenario)}
 
 
+_DISTURBANCE = "disturbance"
+
+
 def options_to_json(options: LoopOptions) -> str:
-    """The loop settings as JSON (nested dataclasses as objects, sets as sorted lists)."""
+    """The loop settings as JSON (nested dataclasses as objects, sets as sorted lists).
+
+    A disturbance (any object implementing the loop's ``Disturbance`` protocol) is kept as
+    its ``repr`` only: it says what was done, but cannot be rebuilt from the log.
+    """
 
     def encode(value: Any) -> Any:
         if isinstance(value, frozenset | set):
@@ -84,7 +91,12 @@ def options_to_json(options: LoopOptions) -> str:
             return list(value)
         raise TypeError(f"not JSON serializable: {type(value).__name__}")
 
-    return json.dumps(dataclasses.asdict(options), default=encode, sort_keys=True)
+    disturbance = getattr(options, _DISTURBANCE, None)
+    plain = dataclasses.replace(options, disturbance=None) if disturbance else options
+    table = dataclasses.asdict(plain)
+    if disturbance is not None:
+        table[_DISTURBANCE] = {"repr": repr(disturbance)}
+    return json.dumps(table, default=encode, sort_keys=True)
 
 
 def _build(cls: type[T], table: Mapping[str, Any]) -> T:
@@ -121,6 +133,9 @@ def options_from_json(text: str) -> LoopOptions:
         raise LogError(f"loop_options is not JSON: {exc}") from exc
     if not isinstance(table, dict):
         raise LogError("loop_options is not a JSON object")
+    if table.get(_DISTURBANCE) is not None:
+        raise LogError(f"the run had a disturbance ({table[_DISTURBANCE].get('repr')}), "
+                       "which cannot be rebuilt from the log")
     return _build(LoopOptions, table)
 
 
