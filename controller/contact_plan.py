@@ -15,6 +15,7 @@ ending at 0.6 followed by one starting at 1.2.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -48,7 +49,9 @@ def rotation_from_normal(normal: FloatArray, yaw: float = 0.0) -> FloatArray:
         up = np.array([0.0, 0.0, 1.0])
         x_axis = up - up.dot(n) * n
     x_axis /= np.linalg.norm(x_axis)
-    y_axis = np.cross(n, x_axis)
+    y_axis = np.array([n[1] * x_axis[2] - n[2] * x_axis[1],  # n x x_axis, without np.cross's
+                       n[2] * x_axis[0] - n[0] * x_axis[2],  # overhead (this is on the IK's
+                       n[0] * x_axis[1] - n[1] * x_axis[0]])  # 250 Hz path)
     return np.column_stack([x_axis, y_axis, n])
 
 
@@ -70,9 +73,9 @@ class Phase:
     normal: FloatArray
     yaw: float = 0.0
 
-    @property
+    @cached_property
     def rotation(self) -> FloatArray:
-        """``rotation_contact_to_world``, shape (3, 3)."""
+        """``rotation_contact_to_world``, shape (3, 3) (computed once)."""
         return rotation_from_normal(self.normal, self.yaw)
 
 

@@ -64,6 +64,28 @@ class LoopOptions:
     disturbance: Disturbance | None = None
 
 
+_SCENARIO_OPTIONS = ("ik_period", "horizon_steps", "settle_time", "k_dcm", "warm_start",
+                     "reject_unbalanced", "velocity_filter_tau", "mpc_budget_ms")
+
+
+def loop_options_for(scenario: Scenario, **overrides: Any) -> LoopOptions:
+    """The loop settings of a scenario: its ``[closed_loop]`` table, then ``overrides``.
+
+    Raises:
+        ScenarioError: A key of ``[closed_loop]`` that is not a loop setting.
+    """
+    from mcwalk.errors import ScenarioError
+
+    values: dict[str, Any] = {}
+    for key, value in scenario.closed_loop.items():
+        if key not in _SCENARIO_OPTIONS:
+            raise ScenarioError(f"closed_loop.{key}", "unknown closed-loop setting; expected "
+                                f"one of {', '.join(_SCENARIO_OPTIONS)}", scenario.source)
+        values[key] = value
+    values.update(overrides)
+    return LoopOptions(**values)
+
+
 class Disturbance(Protocol):
     """What a robustness campaign may do to a run (see :mod:`mcwalk.sim.disturbances`)."""
 
@@ -128,7 +150,7 @@ class ClosedLoop:
 
         self.scenario = scenario
         self.planner_name = planner_name
-        self.options = o = options or LoopOptions()
+        self.options = o = options or loop_options_for(scenario)
         self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.variant = get_variant(scenario.robot_variant)
@@ -237,8 +259,11 @@ class ClosedLoop:
         """CoM (reference + DCM correction) and limb targets at time ``t``."""
         ref = self.mpc.reference(t)
         g = abs(self.scenario.gravity[2])
-        height = max(ref.position[2] - self.mpc.scenario.contact_plan.sample(
-            np.array([min(t, self.scenario.duration)])).support_height[0], 0.3)
+        # The support height of the last MPC tick's horizon (sampling the contact plan at
+        # every IK tick would cost more than the IK).
+        support = 0.0 if self.last_update is None else float(
+            self.last_update.horizon.contacts.support_height[0])
+        height = max(ref.position[2] - support, 0.3)
         omega = np.sqrt(g / height)
         xi = self.com + self.com_vel / omega
         xi_ref = ref.position + ref.velocity / omega

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
-import pytest
+import os
 
-from mcwalk.controller.horizon import Horizon, full_horizon
-from mcwalk.controller.scenario import Scenario, load_scenario
+# Before anything imports mujoco: its GL backend is fixed at import (headless rendering).
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import pytest  # noqa: E402
+
+from mcwalk.controller.horizon import Horizon, full_horizon  # noqa: E402
+from mcwalk.controller.scenario import Scenario, load_scenario  # noqa: E402
 
 
 @pytest.fixture(scope="session")

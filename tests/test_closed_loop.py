@@ -15,13 +15,14 @@ import numpy as np
 import pytest
 
 from mcwalk.controller.scenario import closed_loop_scenarios, load_run_scenario
-from mcwalk.sim.loop import ClosedLoop, LoopOptions
+from mcwalk.sim.loop import ClosedLoop, loop_options_for
 
 
 @cache
 def _run(name: str, planner: str, failures: frozenset[int] = frozenset()) -> dict[str, Any]:
-    loop = ClosedLoop(load_run_scenario(name), planner,
-                      LoopOptions(forced_mpc_failures=failures))
+    scenario = load_run_scenario(name)
+    loop = ClosedLoop(scenario, planner,
+                      loop_options_for(scenario, forced_mpc_failures=failures))
     return loop.run()
 
 
