@@ -57,7 +57,7 @@ class IkOptions:
     foot_position_cost: float = 30.0
     foot_orientation_cost: float = 10.0
     hand_position_cost: float = 30.0
-    hand_orientation_cost: float = 2.0
+    hand_orientation_cost: float = 0.0
     torso_orientation_cost: float = 2.0
     posture_cost: float = 0.05
     posture_cost_upper: float = 2.0

@@ -299,8 +299,38 @@ class ClosedLoop:
         self.metrics.ik_s += elapsed
         self.metrics.ik_ms.append(elapsed * 1e3)
 
+    def _hand_forces(self) -> None:
+        """During a hand's planned phase, its planned and measured normal forces, in [N]."""
+        plan = self.mpc.plan
+        if plan is None or plan.alpha is None:
+            return
+        duration = self.scenario.duration
+        forces: dict[str, np.ndarray] | None = None
+        for index, contact in enumerate(self.scenario.contact_plan.contacts):
+            if contact.kind != "point":
+                continue
+            phase = contact.active_phase(self.t, duration)
+            if phase is None:
+                continue
+            if forces is None:
+                forces = self.contact_forces()
+            k = int(np.clip(np.rint((self.t - plan.times[0]) / self.scenario.dt), 0,
+                            plan.num_steps))
+            owner = self.last_update.horizon.contacts.contact_of_point \
+                if self.last_update is not None else None
+            if owner is None or owner.shape[0] != plan.alpha.shape[1]:
+                continue
+            col = int(np.flatnonzero(owner == index)[0])
+            normal = phase.normal / np.linalg.norm(phase.normal)
+            planned = float(plan.alpha[k, col] * (plan.com[k] - phase.position) @ normal)
+            # The hand contacts' geoms are named as the contacts (models.constants).
+            measured = float(forces.get(contact.name, np.zeros(3)) @ normal)
+            self.metrics.hand_force.setdefault(contact.name, []).append(
+                (self.t, planned, measured))
+
     def _accumulate(self) -> None:
         m = self.metrics
+        self._hand_forces()
         ref = self.mpc.reference(self.t)
         m.com_errors.append(float(np.linalg.norm(self.com_true - ref.position)))
         if self.t > self.options.ik_period * 2:
@@ -396,6 +426,14 @@ class ClosedLoop:
             "peak_velocity_ratio": m.peak_velocity_ratio,
             "max_torso_yaw_deg": m.max_torso_yaw_deg,
             "robot_variant": self.variant.name,
+            "hand_force": {
+                name: {"planned_mean_n": float(np.mean([r[1] for r in rows])),
+                       "measured_mean_n": float(np.mean([r[2] for r in rows])),
+                       "measured_over_planned": float(np.mean([r[2] for r in rows])
+                                                      / max(np.mean([r[1] for r in rows]),
+                                                            1e-9)),
+                       "fraction_in_contact": float(np.mean([r[2] > 0.0 for r in rows]))}
+                for name, rows in m.hand_force.items() if rows},
             "wall_split_s": {"physics": m.physics_s, "ik": m.ik_s, "mpc": m.mpc_s,
                              "other": max(wall_time_s - m.physics_s - m.ik_s - m.mpc_s, 0.0)},
         }

@@ -37,9 +37,9 @@ NOT_YET = {
     ("walk", "fpp-sca"): "fragile: over a 12-point sweep of the DCM gain and velocity filter "
                          "3 runs fell and the best ended 5.5 cm from the final CoM; at the "
                          "defaults the CoM ends 10 cm off with 31 deg of torso yaw",
-    ("walk-hand", "aqp"): "no closed-loop variant reaches the wall without the elbow "
-                          "touching it",
-    ("walk-hand", "fpp-sca"): "as walk-hand with aqp",
+    ("walk-hand", "aqp"): "stands, the hand bears 20-40 N on the wall, but the CoM and a "
+                          "foot end 10 cm off their targets, torso yaw 13 deg",
+    ("walk-hand", "fpp-sca"): "stands, but a foot ends 20 cm off and the torso yaws 21 deg",
     ("stairs-hand", "aqp"): "no closed-loop stairs variant yet",
     ("stairs-hand", "fpp-sca"): "no closed-loop stairs variant yet",
     ("jump", "aqp"): "no closed-loop jump variant yet",
@@ -80,3 +80,13 @@ def test_three_consecutive_failed_updates_do_not_make_walk_fall() -> None:
     s = _run("walk", "aqp", frozenset({12, 13, 14}))
     assert s["mpc_failures"] >= 3
     assert not s["fell"], s["fall_reason"]
+
+
+def test_walk_hand_hand_bears_load() -> None:
+    s = _run("walk-hand", "aqp")
+    assert not s["fell"], s["fall_reason"]
+    hand = s["hand_force"]["right_hand"]
+    # Measured: in contact 94 % of the planned interval, 34 N on average (planned: 105 N).
+    assert hand["fraction_in_contact"] >= 0.9
+    assert hand["measured_mean_n"] > 10.0
+    assert 0.0 < hand["measured_over_planned"] < 1.0
