@@ -55,15 +55,18 @@ def romeo_source() -> RomeoSource:
     Raises:
         ModelError: example-robot-data is not installed or lacks ``romeo_description``.
     """
-    try:
-        from example_robot_data.robots_loader import getModelPath
-    except ImportError as exc:  # pragma: no cover - a declared dependency
-        raise ModelError(f"example-robot-data is not installed: {exc}") from None
     subpath = f"romeo_description/urdf/{URDF_FILENAME}"
     try:
-        robots_dir = Path(getModelPath(subpath)).resolve()
-    except OSError as exc:
-        raise ModelError(f"example-robot-data has no {subpath}: {exc}") from None
+        from example_robot_data.robots_loader import getModelPath
+    except ImportError:
+        # example-robot-data >= 6 ships the data only (its Python loader moved to
+        # example-robot-data-loaders): find the robots folder among the distribution's files.
+        robots_dir = _robots_dir_from_distribution(subpath)
+    else:
+        try:
+            robots_dir = Path(getModelPath(subpath)).resolve()
+        except OSError as exc:
+            raise ModelError(f"example-robot-data has no {subpath}: {exc}") from None
     description = robots_dir / "romeo_description"
     urdf = description / "urdf" / URDF_FILENAME
     srdf = description / "srdf" / SRDF_FILENAME
@@ -72,6 +75,19 @@ def romeo_source() -> RomeoSource:
             raise ModelError(f"missing upstream file '{path}'")
     return RomeoSource(robots_dir=robots_dir, urdf=urdf, srdf=srdf,
                        version=_distribution_version("example-robot-data"))
+
+
+def _robots_dir_from_distribution(subpath: str) -> Path:
+    try:
+        files = metadata.files("example-robot-data") or []
+    except metadata.PackageNotFoundError:
+        raise ModelError("example-robot-data is not installed") from None
+    for entry in files:
+        text = str(entry).replace("\\", "/")
+        if text.endswith(f"robots/{subpath}"):
+            path = Path(str(entry.locate())).resolve()
+            return path.parents[len(Path(subpath).parts) - 1]
+    raise ModelError(f"example-robot-data has no {subpath}")
 
 
 def _distribution_version(name: str) -> str:
