@@ -1,0 +1,134 @@
+"""``mcwalk sweep`` (issue 7): bisection, the incremental table, processes and Ray."""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import pytest
+from test_disturbances import stand_scenario
+
+from mcwalk.sim.disturbances import Disturbances, parse_push
+from mcwalk.sim.sweep import (
+    Bisection,
+    ProcessRunner,
+    RayRunner,
+    SweepTask,
+    Table,
+    bisect_thresholds,
+    read_table,
+    run_tasks,
+)
+
+
+def test_bisection_brackets_a_threshold_within_the_tolerance() -> None:
+    true_threshold = 13.3
+    b = Bisection(first_ns=10.0, ceiling_ns=30.0, tolerance_ns=0.5)
+    while (j := b.next_probe()) is not None:
+        b.record(j, fell=j > true_threshold)
+    assert b.survived_ns <= true_threshold < b.fell_ns  # type: ignore[operator]
+    assert b.fell_ns - b.survived_ns <= 0.5  # type: ignore[operator]
+    assert b.probes[:2] == [(10.0, False), (30.0, True)]
+    strong = Bisection(first_ns=10.0, ceiling_ns=30.0, tolerance_ns=0.5)
+    while (j := strong.next_probe()) is not None:
+        strong.record(j, fell=False)
+    assert (strong.fell_ns, strong.threshold_ns, len(strong.probes)) == (None, 30.0, 2)
+
+
+class _FakeRunner:
+    """Yields a made-up row per task; raises KeyboardInterrupt after ``stop_after`` rows."""
+
+    def __init__(self, threshold: float = 12.0, stop_after: int | None = None) -> None:
+        self.threshold = threshold
+        self.stop_after = stop_after
+        self.calls = 0
+
+    def run(self, tasks: Sequence[SweepTask]) -> Iterator[tuple[SweepTask, dict[str, Any]]]:
+        for task in tasks:
+            if self.stop_after is not None and self.calls >= self.stop_after:
+                raise KeyboardInterrupt
+            self.calls += 1
+            impulse = sum(p.impulse_ns for p in task.disturbance.pushes)
+            yield task, {"scenario": task.scenario, "planner": task.planner,
+                         "seed": task.seed, "fell": impulse > self.threshold,
+                         **dict(task.tags)}
+
+    def close(self) -> None:
+        pass
+
+
+def _task(seed: int, impulse: float = 0.0) -> SweepTask:
+    pushes = (parse_push(f"t=0.1,impulse={impulse:g},dir=lateral"),) if impulse else ()
+    return SweepTask("walk", "aqp", seed, Disturbances(pushes=pushes),
+                     tags=(("impulse_ns", f"{impulse:g}"),))
+
+
+def test_an_interrupted_sweep_leaves_the_finished_rows(tmp_path: Path) -> None:
+    table = Table(tmp_path / "runs.csv")
+    with pytest.raises(KeyboardInterrupt):
+        run_tasks([_task(s) for s in range(5)], _FakeRunner(stop_after=2), table)
+    # Read while the table is still open: every finished row is already on disk.
+    rows = read_table(tmp_path / "runs.csv")
+    assert [r["seed"] for r in rows] == ["0", "1"]
+    table.close()
+    again = Table(tmp_path / "runs.csv")  # appending keeps one header
+    again.append({"scenario": "walk", "seed": 9})
+    again.close()
+    assert [r["seed"] for r in read_table(tmp_path / "runs.csv")] == ["0", "1", "9"]
+
+
+def test_bisect_thresholds_runs_every_cell_and_records_each_probe(tmp_path: Path) -> None:
+    cells = {d: (Bisection(5.0, 20.0, 1.0), lambda j, d=d: _task(d, j)) for d in (0, 1)}
+    table = Table(tmp_path / "runs.csv")
+    bisect_thresholds(cells, _FakeRunner(threshold=12.0), table)  # type: ignore[arg-type]
+    table.close()
+    for b, _ in cells.values():
+        assert b.survived_ns <= 12.0 < b.fell_ns  # type: ignore[operator]
+    assert len(read_table(tmp_path / "runs.csv")) == sum(len(b.probes) for b, _ in
+                                                         cells.values())
+
+
+@pytest.fixture(scope="module")
+def stand(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return stand_scenario(tmp_path_factory.mktemp("stand"))
+
+
+def _tiny_grid(stand: Path) -> list[SweepTask]:
+    push = parse_push("t=0.1,impulse=4,dir=forward")
+    return [SweepTask(str(stand), "aqp", 0, Disturbances(), settle_time=0.2,
+                      tags=(("condition", "base"),)),
+            SweepTask(str(stand), "aqp", 1, Disturbances(pushes=(push,)), settle_time=0.2,
+                      tags=(("condition", "push"),))]
+
+
+def _check_tiny_grid(rows: list[dict[str, str]]) -> None:
+    assert sorted(r["condition"] for r in rows) == ["base", "push"]
+    for r in rows:
+        assert r["error"] == "" and r["fell"] == "False"
+        assert float(r["sim_time_s"]) > 0.7
+
+
+def test_a_tiny_grid_with_local_processes(stand: Path, tmp_path: Path) -> None:
+    runner = ProcessRunner(workers=2)
+    table = Table(tmp_path / "runs.csv")
+    try:
+        run_tasks(_tiny_grid(stand), runner, table)
+    finally:
+        runner.close()
+        table.close()
+    _check_tiny_grid(read_table(tmp_path / "runs.csv"))
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None,
+                    reason="Ray is not installed (pip install 'mcwalk[ray]')")
+def test_the_same_grid_on_ray_local(stand: Path, tmp_path: Path) -> None:
+    runner = RayRunner(workers=2)
+    table = Table(tmp_path / "runs.csv")
+    try:
+        run_tasks(_tiny_grid(stand), runner, table)
+    finally:
+        runner.close()
+        table.close()
+    _check_tiny_grid(read_table(tmp_path / "runs.csv"))
