@@ -14,6 +14,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from numpy.typing import NDArray
 
 from mcwalk.controller.balance import check_balance
 from mcwalk.controller.cone_facets import GeneratorChoice, cross3
@@ -89,7 +90,7 @@ class FppScaPlanner:
         start = time.perf_counter()
         o, k_steps = self.options, horizon.num_steps
         g = np.asarray(horizon.gravity, dtype=float)
-        flight = ~horizon.contacts.active.any(axis=1)
+        flight: NDArray[np.bool_] = np.asarray(~horizon.contacts.active.any(axis=1), dtype=bool)
         flight_steps = [int(i) for i in np.flatnonzero(flight[1:]) + 1]
         if flight_steps and horizon.a_max < np.max(np.abs(g)):
             raise InfeasibleError(

@@ -162,12 +162,12 @@ def build_static_rows(horizon: Horizon, weights: ProblemWeights,
     k_steps = horizon.num_steps
     ad, bd = transition(horizon.dt)
     n_state = 9 * k_steps
-    rows: list[FloatArray] = []
-    cols: list[FloatArray] = []
-    vals: list[FloatArray] = []
-    rhs: list[FloatArray] = []
+    rows: list[NDArray[Any]] = []
+    cols: list[NDArray[Any]] = []
+    vals: list[NDArray[Any]] = []
+    rhs: list[NDArray[Any]] = []
 
-    def add(r: FloatArray, c: FloatArray, v: FloatArray) -> None:
+    def add(r: Any, c: Any, v: Any) -> None:
         rows.append(np.asarray(r, dtype=np.int64))
         cols.append(np.asarray(c, dtype=np.int64))
         vals.append(np.asarray(v, dtype=float))
@@ -184,7 +184,7 @@ def build_static_rows(horizon: Horizon, weights: ProblemWeights,
         add(base + rb, n_state + 3 * i + cb, -bd[rb, cb])
         rhs.append(ad @ x0 if i == 0 else np.zeros(9))
     row = n_state
-    flight = ~horizon.contacts.active.any(axis=1)
+    flight: NDArray[np.bool_] = np.asarray(~horizon.contacts.active.any(axis=1), dtype=bool)
     g = np.asarray(horizon.gravity, dtype=float)
     for step in np.flatnonzero(flight[1:]) + 1:  # in flight (no contact): a_i = g
         add(row + np.arange(3), state_column(int(step), 6) + np.arange(3), np.ones(3))
@@ -249,7 +249,8 @@ def build_static_rows(horizon: Horizon, weights: ProblemWeights,
         p_diag[pc] += 2.0 * weights.terminal_weight
         q_lin[pc] += -2.0 * weights.terminal_weight * xf
         constant += weights.terminal_weight * float(xf @ xf)
-    return StaticRows(*eq, np.concatenate(rows), np.concatenate(cols), np.concatenate(vals),
+    return StaticRows(*eq,  # type: ignore[arg-type]  # eq's index arrays are int64
+                      np.concatenate(rows), np.concatenate(cols), np.concatenate(vals),
                       np.concatenate(rhs), p_diag, q_lin, constant, flight)
 
 

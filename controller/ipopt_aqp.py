@@ -103,7 +103,7 @@ class IpoptAqpBaseline:
 
     def _solver(self, max_iter: int) -> Any:
         if max_iter not in self._solvers:
-            opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+            opts: dict[str, Any] = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
                     "ipopt.max_iter": max_iter, "ipopt.tol": 1e-12,
                     "ipopt.acceptable_iter": 0, "record_time": True}
             self._solvers[max_iter] = self._ca.nlpsol("aqp_ipopt", "ipopt", self._nlp, opts)

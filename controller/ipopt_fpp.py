@@ -20,6 +20,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
+from numpy.typing import NDArray
 
 from mcwalk.controller.balance import check_balance
 from mcwalk.controller.contact_plan import FloatArray
@@ -84,7 +85,7 @@ class IpoptFppResult:
     balance_residual_max: float
 
 
-def _casadi_matrix(rows: FloatArray, cols: FloatArray, vals: FloatArray,
+def _casadi_matrix(rows: NDArray[Any], cols: NDArray[Any], vals: NDArray[Any],
                    shape: tuple[int, int]) -> Any:
     """A CasADi sparse matrix from COO triplets (via CSC, CasADi's own storage order)."""
     csc = sp.coo_matrix((vals, (rows, cols)), shape=shape).tocsc()

@@ -429,9 +429,8 @@ class ClosedLoop:
             "hand_force": {
                 name: {"planned_mean_n": float(np.mean([r[1] for r in rows])),
                        "measured_mean_n": float(np.mean([r[2] for r in rows])),
-                       "measured_over_planned": float(np.mean([r[2] for r in rows])
-                                                      / max(np.mean([r[1] for r in rows]),
-                                                            1e-9)),
+                       "measured_over_planned": float(np.mean([r[2] for r in rows]))
+                       / max(float(np.mean([r[1] for r in rows])), 1e-9),
                        "fraction_in_contact": float(np.mean([r[2] > 0.0 for r in rows]))}
                 for name, rows in m.hand_force.items() if rows},
             "wall_split_s": {"physics": m.physics_s, "ik": m.ik_s, "mpc": m.mpc_s,
