@@ -5,6 +5,7 @@ Headless (matplotlib's Agg backend); each function writes one PNG and returns it
 
 from __future__ import annotations
 
+import textwrap
 from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -115,7 +116,7 @@ def plot_survival_from_rows(rows: Sequence[dict[str, Any]], path: Path, title: s
         ax.set_ylim(-0.05, 1.05)
         ax.legend(fontsize=7)
     axes[0][0].set_ylabel("survival rate")
-    fig.suptitle(title, fontsize=9)
+    fig.suptitle(textwrap.fill(title, 130), fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -149,7 +150,7 @@ def plot_survival_from_thresholds(thresholds: Sequence[Threshold], path: Path,
         ax.set_ylim(-0.05, 1.05)
         ax.legend(fontsize=7)
     axes[0][0].set_ylabel("survival rate")
-    fig.suptitle(title, fontsize=9)
+    fig.suptitle(textwrap.fill(title, 130), fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -175,7 +176,11 @@ def plot_thresholds(thresholds: Sequence[Threshold], path: Path, title: str) -> 
             by_moment = {t.moment: t for t in mine if t.planner == planner}
             xs = [k + i * width for k, m in enumerate(moments) if m in by_moment]
             ys = [by_moment[m].fraction_of_bound for m in moments if m in by_moment]
-            ax.bar(xs, ys, width=width, label=planner)
+            bars = ax.bar(xs, ys, width=width, label=planner)
+            for bar, m in zip(bars, [m for m in moments if m in by_moment], strict=True):
+                if by_moment[m].fell_ns is None:  # survived the ceiling: a lower bound
+                    ax.annotate(">=", (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+                                ha="center", va="bottom", fontsize=7)
         for k, moment in enumerate(moments):
             key = (moment[:2], push_axis(direction))
             fraction = TARGET_NS[key] / CAPTURE_BOUND_NS[key]
@@ -186,7 +191,7 @@ def plot_thresholds(thresholds: Sequence[Threshold], path: Path, title: str) -> 
         ax.set_title(direction)
         ax.legend(fontsize=7)
     axes[0][0].set_ylabel("threshold / capture-point bound\n(dotted: target)")
-    fig.suptitle(title, fontsize=9)
+    fig.suptitle(textwrap.fill(title, 130), fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -198,3 +203,16 @@ def _bounds(ax: Any, direction: str) -> None:
     for kind, style in (("ds", "--"), ("ss", ":")):
         ax.axvline(CAPTURE_BOUND_NS[(kind, axis)], color="grey", ls=style, lw=0.8)
         ax.axvline(TARGET_NS[(kind, axis)], color="red", ls=style, lw=0.8)
+
+
+def thresholds_from_csv(path: Path) -> list[Threshold]:
+    """Read the ``thresholds.csv`` of a bisection sweep back into records."""
+    import csv
+
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    return [Threshold(r["scenario"], r["planner"], r["direction"], r["moment"],
+                      r["phase_kind"], float(r["push_time_s"]), float(r["survived_ns"]),
+                      float(r["fell_ns"]) if r["fell_ns"] else None, float(r["threshold_ns"]),
+                      float(r["bound_ns"]), float(r["target_ns"]), int(r["probes"]))
+            for r in rows]
