@@ -52,8 +52,10 @@ from mcwalk.sim.sweep import (
     run_tasks,
 )
 
-#: The issue's mismatch conditions: name -> disturbance. Offsets are along x and y.
+#: The issue's mismatch conditions: name -> disturbance (``none`` first, the reference).
+#: Offsets are along x and y; ``all`` combines every one, with both signs.
 MISMATCH_SET: dict[str, Disturbances] = {
+    "none": Disturbances(),
     "mass +10%": Disturbances(mass_scale=1.1),
     "mass -10%": Disturbances(mass_scale=0.9),
     "com offset +2 cm x": Disturbances(com_offset_m=(0.02, 0.0, 0.0)),
