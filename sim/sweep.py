@@ -25,12 +25,15 @@ from mcwalk.errors import InputError, McwalkError
 from mcwalk.sim.disturbances import Disturbances
 
 #: Capture-point bounds of Romeo without stepping (issue 7), in [N s], by phase kind and
-#: push axis: 41 kg, CoM at 0.67 m, the model's feet.
+#: push axis: 41 kg, CoM at 0.67 m, the model's feet. ``braced`` (a hand on a wall in
+#: single support) has no such bound; the double-support one is its reference.
 CAPTURE_BOUND_NS = {("ds", "lateral"): 23.0, ("ss", "lateral"): 8.0,
-                    ("ds", "sagittal"): 17.5, ("ss", "sagittal"): 17.5}
-#: The issue's survival targets, in [N s] (same keys).
+                    ("ds", "sagittal"): 17.5, ("ss", "sagittal"): 17.5,
+                    ("braced", "lateral"): 23.0, ("braced", "sagittal"): 17.5}
+#: The issue's survival targets, in [N s] (same keys; braced: towards the wall).
 TARGET_NS = {("ds", "lateral"): 15.0, ("ss", "lateral"): 5.0,
-             ("ds", "sagittal"): 10.0, ("ss", "sagittal"): 10.0}
+             ("ds", "sagittal"): 10.0, ("ss", "sagittal"): 10.0,
+             ("braced", "lateral"): 20.0, ("braced", "sagittal"): 10.0}
 
 #: Columns of the table, in order (a task's tags come first, see :class:`SweepTask`).
 COLUMNS = ("scenario", "planner", "seed", "condition", "direction", "phase", "moment",

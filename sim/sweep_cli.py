@@ -275,7 +275,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 for planner in planners:
                     for d in directions:
                         for m in moments[s]:
-                            key = (m.phase.kind, push_axis(d))
+                            key = (_kind(m), push_axis(d))
                             bound = CAPTURE_BOUND_NS.get(key, CAPTURE_BOUND_NS[("ss", "lateral")])
                             b = Bisection(TARGET_NS.get(key, 0.5 * bound),
                                           float(args.ceiling) * bound,
@@ -358,6 +358,11 @@ class _BatchProgress:
         self._bar(done, total)
 
 
+def _kind(moment: Any) -> str:
+    """``ds``, ``ss``, or ``braced`` for a single support with a hand in contact."""
+    return "braced" if moment.phase.kind == "ss" and moment.phase.hands else moment.phase.kind
+
+
 def _combine(base: Disturbances, extra: Disturbances) -> Disturbances:
     """``extra`` on top of ``base`` (the pushes of both; ``extra``'s other settings)."""
     if base.is_empty:
@@ -385,9 +390,9 @@ def _write_thresholds(cells: dict[Any, Any], moments: dict[str, list[Any]],
     rows = []
     for (s, planner, d, label), (b, _) in cells.items():
         m = by_label[(s, label)]
-        key = (m.phase.kind, push_axis(d))
+        key = (_kind(m), push_axis(d))
         bound = CAPTURE_BOUND_NS.get(key, CAPTURE_BOUND_NS[("ss", "lateral")])
-        rows.append(Threshold(s, planner, d, label, m.phase.kind, m.time_s, b.survived_ns,
+        rows.append(Threshold(s, planner, d, label, _kind(m), m.time_s, b.survived_ns,
                               b.fell_ns, b.threshold_ns, bound, TARGET_NS.get(key, 0.0),
                               len(b.probes)).as_row())
     with (out / "thresholds.csv").open("w", newline="") as f:

@@ -26,7 +26,7 @@ class Threshold:
         planner: Planner name.
         direction: Push direction name.
         moment: Push moment label (``ss2@50%``).
-        phase_kind: ``ds`` or ``ss``.
+        phase_kind: ``ds``, ``ss`` or ``braced`` (single support, a hand in contact).
         push_time_s: Start of the push, in [s].
         survived_ns: Largest impulse survived, in [N s].
         fell_ns: Smallest impulse that made it fall, in [N s] (``None``: none did).
@@ -181,8 +181,9 @@ def plot_thresholds(thresholds: Sequence[Threshold], path: Path, title: str) -> 
                 if by_moment[m].fell_ns is None:  # survived the ceiling: a lower bound
                     ax.annotate(">=", (bar.get_x() + bar.get_width() / 2, bar.get_height()),
                                 ha="center", va="bottom", fontsize=7)
+        kinds = {t.moment: t.phase_kind for t in mine}
         for k, moment in enumerate(moments):
-            key = (moment[:2], push_axis(direction))
+            key = (kinds[moment], push_axis(direction))
             fraction = TARGET_NS[key] / CAPTURE_BOUND_NS[key]
             ax.hlines(fraction, k - 0.5 * width, k + 0.8, colors="k", linestyles="dotted")
         ax.axhline(1.0, color="grey", lw=0.8)
