@@ -48,11 +48,18 @@ def _json_default(value: Any) -> Any:
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
     """List the built-in scenarios, one per line."""
-    from mcwalk.controller.scenario import builtin_scenarios, load_scenario
+    from mcwalk.controller.scenario import (
+        builtin_scenarios,
+        closed_loop_scenarios,
+        load_scenario,
+    )
 
+    variants = closed_loop_scenarios()
     for name in builtin_scenarios():
         if args.verbose:
-            print(f"{name}\t{load_scenario(name).description}")
+            run = (f"run: closed_loop/{name}.toml" if name in variants
+                   else "run: the paper's values (no closed-loop variant yet)")
+            print(f"{name}\tplan: paper's values; {run}\t{load_scenario(name).description}")
         else:
             print(name)
     return EXIT_OK
@@ -312,7 +319,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("scenarios", help="list built-in scenarios")
-    p.add_argument("-v", "--verbose", action="store_true", help="also print descriptions")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="also say which values plan and run use, and describe each")
     p.set_defaults(func=cmd_scenarios)
 
     p = sub.add_parser("plan", help="full-horizon open-loop CoM plan")

@@ -149,7 +149,8 @@ def iter_frames(log: LogData, fps: float = 30.0, width: int = 640, height: int =
         _at(contacts, times)
     camera = mujoco.MjvCamera()
     camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-    camera.distance, camera.azimuth, camera.elevation = distance, 135.0, -15.0
+    # From the front left: the walls and rails of the scenarios stand on the right (-y).
+    camera.distance, camera.azimuth, camera.elevation = distance, -135.0, -15.0
     renderer = mujoco.Renderer(model, height, width)
     try:
         for k in range(times.size):

@@ -40,8 +40,9 @@ NOT_YET = {
     ("walk-hand", "aqp"): "stands, the hand bears 20-40 N on the wall, but the CoM and a "
                           "foot end 10 cm off their targets, torso yaw 13 deg",
     ("walk-hand", "fpp-sca"): "stands, but a foot ends 20 cm off and the torso yaws 21 deg",
-    ("stairs-hand", "aqp"): "no closed-loop stairs variant yet",
-    ("stairs-hand", "fpp-sca"): "no closed-loop stairs variant yet",
+    ("stairs-hand", "aqp"): "the closed-loop variant falls in the first step up (torso "
+                            "tilt at about 1.2 s)",
+    ("stairs-hand", "fpp-sca"): "as stairs-hand with aqp",
     ("jump", "aqp"): "no closed-loop jump variant yet",
 }
 
