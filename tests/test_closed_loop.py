@@ -34,8 +34,8 @@ def _check(summary: dict[str, Any]) -> None:
 
 
 NOT_YET = {
-    ("walk", "fpp-sca"): "fragile: over a 12-point sweep of the DCM gain and velocity filter "
-                         "3 runs fell and the best ended 5.5 cm from the final CoM; at the "
+    ("walk", "fpp-sca"): "fragile: over 6 settings of the DCM gain and velocity filter 2 "
+                         "runs fell and the best ended 5.5 cm from the final CoM; at the "
                          "defaults the CoM ends 10 cm off with 31 deg of torso yaw",
     ("walk-hand", "aqp"): "stands, the hand bears 20-40 N on the wall, but the CoM and a "
                           "foot end 10 cm off their targets, torso yaw 13 deg",
