@@ -101,9 +101,8 @@ def plot_survival_from_rows(rows: Sequence[dict[str, Any]], path: Path, title: s
         key = (str(row["direction"]), str(row["planner"]), str(row["phase"])[:2])
         groups[key][float(row["impulse_ns"])].append(str(row["fell"]) not in ("True", "1"))
     directions = _directions([k[0] for k in groups])
-    fig, axes = plt.subplots(1, max(len(directions), 1), figsize=(4 * len(directions), 3.4),
-                             squeeze=False, sharey=True)
-    for ax, direction in zip(axes[0], directions, strict=False):
+    fig, axes = _panels(plt, len(directions))
+    for ax, direction in zip(axes.flat, directions, strict=False):
         for (d, planner, kind), by_impulse in sorted(groups.items()):
             if d != direction:
                 continue
@@ -115,7 +114,8 @@ def plot_survival_from_rows(rows: Sequence[dict[str, Any]], path: Path, title: s
         ax.set_xlabel("impulse [N s]")
         ax.set_ylim(-0.05, 1.05)
         ax.legend(fontsize=7)
-    axes[0][0].set_ylabel("survival rate")
+    for row in axes:
+        row[0].set_ylabel("survival rate")
     fig.suptitle(textwrap.fill(title, 130), fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -132,15 +132,17 @@ def plot_survival_from_thresholds(thresholds: Sequence[Threshold], path: Path,
     """
     plt = _pyplot()
     directions = _directions([t.direction for t in thresholds])
-    fig, axes = plt.subplots(1, max(len(directions), 1), figsize=(4 * len(directions), 3.4),
-                             squeeze=False, sharey=True)
-    for ax, direction in zip(axes[0], directions, strict=False):
+    fig, axes = _panels(plt, len(directions))
+    for ax, direction in zip(axes.flat, directions, strict=False):
         cells: dict[tuple[str, str], list[float]] = defaultdict(list)
+        tried = [0.0]
         for t in thresholds:
             if t.direction == direction:
-                cells[(t.planner, t.phase_kind)].append(t.threshold_ns)
-        top = max(max(v) for v in cells.values()) * 1.2 + 1.0
-        grid = np.linspace(0.0, top, 200)
+                # A cell that survived the ceiling survives everything plotted.
+                cells[(t.planner, t.phase_kind)].append(
+                    np.inf if t.fell_ns is None else t.threshold_ns)
+                tried.append(t.survived_ns if t.fell_ns is None else t.fell_ns)
+        grid = np.linspace(0.0, max(tried), 200)
         for (planner, kind), values in sorted(cells.items()):
             rate = [(np.asarray(values) > j).mean() for j in grid]
             ax.step(grid, rate, where="post", label=f"{planner} {kind} ({len(values)} moments)")
@@ -149,7 +151,8 @@ def plot_survival_from_thresholds(thresholds: Sequence[Threshold], path: Path,
         ax.set_xlabel("impulse [N s]")
         ax.set_ylim(-0.05, 1.05)
         ax.legend(fontsize=7)
-    axes[0][0].set_ylabel("survival rate")
+    for row in axes:
+        row[0].set_ylabel("survival rate")
     fig.suptitle(textwrap.fill(title, 130), fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -166,10 +169,9 @@ def plot_thresholds(thresholds: Sequence[Threshold], path: Path, title: str) -> 
     plt = _pyplot()
     directions = _directions([t.direction for t in thresholds])
     planners = sorted({t.planner for t in thresholds})
-    fig, axes = plt.subplots(1, max(len(directions), 1), figsize=(4.5 * len(directions), 3.6),
-                             squeeze=False, sharey=True)
+    fig, axes = _panels(plt, len(directions))
     width = 0.8 / max(len(planners), 1)
-    for ax, direction in zip(axes[0], directions, strict=False):
+    for ax, direction in zip(axes.flat, directions, strict=False):
         mine = [t for t in thresholds if t.direction == direction]
         moments = list(dict.fromkeys(t.moment for t in mine))
         for i, planner in enumerate(planners):
@@ -191,12 +193,21 @@ def plot_thresholds(thresholds: Sequence[Threshold], path: Path, title: str) -> 
                       rotation=45, fontsize=7)
         ax.set_title(direction)
         ax.legend(fontsize=7)
-    axes[0][0].set_ylabel("threshold / capture-point bound\n(dotted: target)")
+    for row in axes:
+        row[0].set_ylabel("threshold / capture-point bound\n(dotted: target)")
     fig.suptitle(textwrap.fill(title, 130), fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _panels(plt: Any, count: int) -> tuple[Any, Any]:
+    """A figure with one panel per direction: a row of up to 2, else 2 columns."""
+    cols = min(max(count, 1), 2)
+    rows = (max(count, 1) + cols - 1) // cols
+    return plt.subplots(rows, cols, figsize=(5.5 * cols, 3.6 * rows), squeeze=False,
+                        sharey=True)
 
 
 def _bounds(ax: Any, direction: str) -> None:
