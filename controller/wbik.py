@@ -137,6 +137,7 @@ class WholeBodyIk:
             if name in leg_joints:
                 cost[model.jnt_dofadr[j]] = o.posture_cost
         self.posture_task = mink.PostureTask(model, cost=cost)
+        self._limb_kind: dict[str, bool] = {}
         self.posture_task.set_target(np.array(posture, dtype=float))
         self.limits: list[mink.Limit] = [mink.ConfigurationLimit(model)]
         if velocity_limits and o.velocity_limit_scale is not None:
@@ -173,13 +174,15 @@ class WholeBodyIk:
             if target is None:
                 continue
             is_foot = "sole" in name
-            if is_foot:
-                task.set_position_cost(o.foot_position_cost)
-                task.set_orientation_cost(o.foot_orientation_cost)
-            else:
-                task.set_position_cost(o.hand_position_cost)
-                task.set_orientation_cost([0.0, o.hand_orientation_cost,
-                                           o.hand_orientation_cost])
+            if self._limb_kind.get(name) != is_foot:  # set costs only when they change
+                self._limb_kind[name] = is_foot
+                if is_foot:
+                    task.set_position_cost(o.foot_position_cost)
+                    task.set_orientation_cost(o.foot_orientation_cost)
+                else:
+                    task.set_position_cost(o.hand_position_cost)
+                    task.set_orientation_cost([0.0, o.hand_orientation_cost,
+                                               o.hand_orientation_cost])
             task.set_target(mink.SE3.from_rotation_and_translation(
                 mink.SO3.from_matrix(target.rotation), target.position))
             tasks.append(task)
