@@ -28,19 +28,10 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _print_json(obj: dict[str, Any]) -> None:
-    print(json.dumps(obj, default=_json_default))
+    """One JSON object on one line; NaN and inf become ``null`` (JSON has neither)."""
+    from mcwalk.sim.log_json import finite_or_none, plain
 
-
-def _json_default(value: Any) -> Any:
-    import numpy as np
-
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+    print(json.dumps(finite_or_none(plain(obj)), allow_nan=False, default=str))
 
 
 # ----------------------------------------------------------------------------- commands
@@ -295,7 +286,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.json:
         _print_json(result)
     else:
-        print(json.dumps(result, indent=2, default=_json_default))
+        from mcwalk.sim.log_json import finite_or_none, plain
+
+        print(json.dumps(finite_or_none(plain(result)), indent=2, default=str))
     return EXIT_OK
 
 
