@@ -49,21 +49,27 @@ def threshold_table(thresholds: list[Threshold]) -> str:
 
 
 def condition_table(rows: list[dict[str, str]]) -> str:
-    """Falls per (condition, planner), with distinct seeds and the worst final errors."""
+    """Falls per (condition, planner), with distinct seeds and the worst final errors.
+
+    A run that did not start (its first MPC update failed: the ``error`` column) is
+    counted apart from the falls; the final errors are over the runs that ran.
+    """
     groups: dict[tuple[str, str], list[dict[str, str]]] = defaultdict(list)
     for r in rows:
         groups[(r["condition"], r["planner"])].append(r)
-    lines = ["| condition | planner | falls / runs | seeds | worst final CoM error [cm] | "
-             "worst final foot error [cm] | first fall |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| condition | planner | falls / runs | did not start | seeds | worst final CoM "
+             "error [cm] | worst final foot error [cm] | first fall |",
+             "|---|---|---|---|---|---|---|---|"]
     for (condition, planner), group in groups.items():
         falls = [r for r in group if r["fell"] == "True"]
-        com = max(float(r["final_com_error_m"] or "nan") for r in group) * 100
-        foot = max(float(r["final_foot_error_m"] or "nan") for r in group) * 100
+        ran = [r for r in group if not r["error"]]
+        com = max((float(r["final_com_error_m"]) for r in ran), default=float("nan")) * 100
+        foot = max((float(r["final_foot_error_m"]) for r in ran), default=float("nan")) * 100
         first = (f"{falls[0]['fall_reason']} at {float(falls[0]['sim_time_s']):.2f} s"
                  if falls else "-")
         lines.append(f"| {condition} | {planner} | {len(falls)} / {len(group)} | "
-                     f"{len({r['seed'] for r in group})} | {com:.1f} | {foot:.1f} | {first} |")
+                     f"{len(group) - len(ran)} | {len({r['seed'] for r in group})} | "
+                     f"{com:.1f} | {foot:.1f} | {first} |")
     return "\n".join(lines)
 
 
