@@ -184,9 +184,9 @@ class AqpPlanner:
                 alpha, residual = alpha_step(horizon, com)
                 history.append(float(residual @ residual))
             else:
-                com, iters = xstep.solve(horizon, alpha, com)
+                com, iters, j1 = xstep.solve(horizon, alpha, com)
                 iterations += iters
-                history.append(objective_j1(horizon, com, alpha))
+                history.append(j1)
         acc = np.vstack([accelerations(com, horizon.com_velocity, horizon.dt),
                          np.full((1, 3), np.nan)])
         acc[k] = acc[k - 1]  # no acceleration at t_K in (7): repeat, flagged in acc_defined

@@ -129,14 +129,17 @@ class XStep:
         rtr = 2.0 * r.T @ r
         p_data = np.tile(rtr[self._band_rows, self._band_cols], 3)
         q = 2.0 * (r.T @ const).T.ravel()  # coordinate-major
+        self._constant = float(np.sum(const * const))
         return p_data, q
 
     def solve(self, horizon: Horizon, alpha: FloatArray,
-              com_guess: FloatArray) -> tuple[FloatArray, int]:
+              com_guess: FloatArray) -> tuple[FloatArray, int, float]:
         """Solve the x-step for fixed ``alpha``.
 
         Returns:
-            The CoM positions (K+1, 3) and OSQP's iteration count.
+            The CoM positions (K+1, 3), OSQP's iteration count, and ``J_1`` at the solution,
+            in [N^2]: ``M^2`` times OSQP's objective plus the constant term it omits
+            (``J_1 / M^2 = u^T R^T R u + 2 r^T R u + r^T r``).
 
         Raises:
             SolverError: OSQP's status is not ``solved``, or its answer is not finite.
@@ -171,4 +174,5 @@ class XStep:
         x = np.asarray(res.x, dtype=float)
         if not np.isfinite(x).all():
             raise SolverError("osqp", "non-finite solution", "AQP x-step", result=res)
-        return x.reshape(3, n1).T.copy(), int(res.info.iter)
+        j1 = horizon.mass**2 * (float(res.info.obj_val) + self._constant)
+        return x.reshape(3, n1).T.copy(), int(res.info.iter), max(j1, 0.0)
