@@ -31,7 +31,7 @@ import numpy as np
 
 from mcwalk.controller.contact_plan import FloatArray
 from mcwalk.controller.horizon import Horizon
-from mcwalk.controller.plan import Plan
+from mcwalk.controller.plan import Plan, SolveStats
 from mcwalk.controller.planner import Planner
 from mcwalk.controller.receding import shift_warm_start, sub_horizon
 from mcwalk.controller.scenario import Scenario
@@ -92,6 +92,18 @@ class MpcUpdate:
     horizon: Horizon
 
 
+def hold_plan(horizon: Horizon, reason: str | None) -> Plan:
+    """A plan that keeps the CoM where it is: the fallback when nothing else exists yet."""
+    k = horizon.num_steps
+    com = np.repeat(horizon.com_position[None, :], k + 1, axis=0)
+    zeros = np.zeros((k + 1, 3))
+    stats = SolveStats(planner="hold", status=f"hold: {reason}", feasible=False, qp_solves=0,
+                       iterations=0, solve_ms=0.0, objective_history=())
+    return Plan(times=horizon.times.copy(), com=com, com_vel=zeros, com_acc=zeros.copy(),
+                alpha=None, jerk=np.zeros((k, 3)), stats=stats,
+                acc_defined=np.ones(k + 1, dtype=bool))
+
+
 class RecedingHorizonMpc:
     """Runs a planner in receding horizon over a scenario.
 
@@ -150,8 +162,8 @@ class RecedingHorizonMpc:
         """Solve the tick at time ``t`` from the measured CoM ``position`` and ``velocity``.
 
         Raises:
-            InputError: Non-finite measurements, or no previous plan to fall back on at
-                the first tick.
+            InputError: Non-finite measurements. (A first tick that fails falls back on the
+                guide, or without one on a plan that holds the CoM where it is.)
         """
         position = np.asarray(position, dtype=float)
         velocity = np.asarray(velocity, dtype=float)
@@ -198,11 +210,9 @@ class RecedingHorizonMpc:
             self.plan = plan
         else:
             self.failures += 1
-            if self.plan is None:  # the first tick: fall back on the guide
-                if self.guide is None:
-                    raise InputError(f"mpc: the first update failed ({reason}) and there is "
-                                     "no full-horizon guide to fall back on")
-                self.plan = self.guide
+            if self.plan is None:  # the first tick: fall back on the guide, else hold
+                self.plan = self.guide if self.guide is not None else hold_plan(horizon,
+                                                                                reason)
         assert self.plan is not None  # for mypy: set above or raised
         result = MpcUpdate(tick=self.tick, t=t, ok=ok, reason=reason, solve_ms=solve_ms,
                            plan=self.plan, horizon=horizon)

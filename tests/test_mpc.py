@@ -97,3 +97,21 @@ def test_terminal_target_comes_from_the_guide() -> None:
     assert mpc.guide is not None
     np.testing.assert_allclose(mpc.terminal_target(1.6), sample_plan(mpc.guide, 1.6).position)
     np.testing.assert_allclose(mpc.terminal_target(4.5), sc.com_final_position)
+
+
+def test_first_update_failing_without_guide_holds_the_com() -> None:
+    from mcwalk.controller.plan import Plan, WarmStart
+    from mcwalk.errors import InfeasibleError
+
+    class Failing:
+        name = "failing"
+
+        def solve(self, horizon, warm_start: WarmStart | None = None) -> Plan:  # type: ignore[no-untyped-def]
+            raise InfeasibleError("no", [1], [1.0])
+
+    sc = load_scenario("walk")
+    mpc = RecedingHorizonMpc(sc, Failing(), sc.mass or 0.0)
+    update = mpc.update(0.0, sc.com_initial_position, sc.com_initial_velocity)
+    assert not update.ok and mpc.failures == 1 and mpc.guide is None
+    np.testing.assert_allclose(update.plan.com, np.repeat(sc.com_initial_position[None], 17, 0))
+    np.testing.assert_allclose(mpc.reference(0.35).velocity, 0.0)
