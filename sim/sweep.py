@@ -163,6 +163,7 @@ class RayRunner:
         self._ray = ray
         if not ray.is_initialized():
             if address:
+                _check_reachable(address)
                 ray.init(address=address, log_to_driver=False)
             else:
                 ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
@@ -185,6 +186,25 @@ class RayRunner:
     def close(self) -> None:
         """Disconnect from the cluster."""
         self._ray.shutdown()
+
+
+def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Fail fast on a ``host:port`` (or ``ray://host:port``) that nothing listens on.
+
+    Ray itself retries a dead address for about a minute before it gives up.
+
+    Raises:
+        InputError: The address does not accept a TCP connection within ``timeout_s``.
+    """
+    import socket
+
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit():
+        return  # "auto" and other forms Ray resolves itself
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise InputError(f"--ray-address: nothing answers at {address} ({exc})") from None
 
 
 class Table:

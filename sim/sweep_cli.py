@@ -135,7 +135,10 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``sweep`` subcommand to ``subparsers`` (its handler is ``args.func``)."""
     p: argparse.ArgumentParser = subparsers.add_parser(
         "sweep", help="grids of closed-loop runs (pushes, mismatch), local or on Ray",
-        description=(__doc__ or "").split("\n\n")[1])
+        description="Run a grid of closed-loop runs (scenarios x planners x seeds, with "
+                    "pushes on an impulse grid, a bisection of the fall threshold, or the "
+                    "mismatch set) and write DIR/runs.csv as runs finish, plus plots. "
+                    "See docs/robustness.md.")
     p.add_argument("--scenarios", action="append", default=None, metavar="A,B",
                    help="scenario names or files (default: walk)")
     p.add_argument("--planners", action="append", default=None, metavar="A,B",
@@ -249,6 +252,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     fractions = _floats(args.fractions, "--fractions")
     settle = None if args.settle_time is None else parse_float(args.settle_time,
                                                                "--settle-time", 0.0)
+    ceiling = parse_float(args.ceiling, "--ceiling", 0.0, strict=True)
+    tolerance = parse_float(args.tolerance, "--tolerance", 0.0, strict=True)
     base = disturbance_from_args(args) or Disturbances()
     seeds = list(range(args.seeds))
     out = Path(args.out) if args.out else Path("logs") / (
@@ -277,9 +282,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                         for m in moments[s]:
                             key = (_kind(m), push_axis(d))
                             bound = CAPTURE_BOUND_NS.get(key, CAPTURE_BOUND_NS[("ss", "lateral")])
-                            b = Bisection(TARGET_NS.get(key, 0.5 * bound),
-                                          float(args.ceiling) * bound,
-                                          float(args.tolerance) * bound)
+                            b = Bisection(TARGET_NS.get(key, 0.5 * bound), ceiling * bound,
+                                          tolerance * bound)
 
                             def make(j: float, s: str = s, planner: str = planner, d: str = d,
                                      m: Any = m) -> SweepTask:
