@@ -132,14 +132,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.video:
         _enable_headless_gl()
     from mcwalk.controller.scenario import load_run_scenario
-    from mcwalk.sim.loop import ClosedLoop
+    from mcwalk.sim.loop import ClosedLoop, LoopOptions, loop_options_for
     from mcwalk.sim.recorder_signals import install_signal_handlers
     from mcwalk.sim.run_session import ProgressBar, default_log_path, open_run_recorder, run_loop
+    from mcwalk.sim.sweep_cli import disturbance_from_args
 
     if args.seed < 0:
         raise InputError(f"--seed must be >= 0, got {args.seed}")
     scenario = load_run_scenario(args.scenario)
-    loop = ClosedLoop(scenario, args.planner, seed=args.seed)
+    options: LoopOptions = loop_options_for(scenario, disturbance=disturbance_from_args(args))
+    loop = ClosedLoop(scenario, args.planner, options, seed=args.seed)
     path = Path(args.out) if args.out else default_log_path(scenario.name, args.planner)
     observer = open_run_recorder(loop, path, overwrite=bool(args.out))
     bar = ProgressBar(f"{scenario.name} / {args.planner}") if _want_progress(args) else None
@@ -307,6 +309,7 @@ def cmd_model_build(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     from mcwalk.controller.planner import PLANNER_NAMES
+    from mcwalk.sim.sweep_cli import add_disturbance_arguments, add_sweep_parser
 
     parser = _Parser(prog="mcwalk", description=__doc__.splitlines()[0] if __doc__ else "")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -332,6 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="log file (default: logs/<UTC time>_<scenario>_<planner>.mcap)")
     p.add_argument("--seed", type=int, default=0, help="seed of the run's random generator")
     p.add_argument("--video", metavar="FILE.mp4", help="also render the log to an MP4")
+    add_disturbance_arguments(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("replay", help="summarize, plot, render, repair or re-run an MCAP log")
@@ -361,6 +365,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("scenario", nargs="?", default=None)
     b.add_argument("--out", metavar="DIR")
     b.set_defaults(func=cmd_model_build)
+    add_sweep_parser(sub)
     return parser
 
 

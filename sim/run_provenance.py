@@ -162,4 +162,7 @@ def run_metadata(loop: ClosedLoop, rates: Mapping[str, float]) -> dict[str, str]
         "loop_options": options_to_json(o),
     }
     record.update({f"rate_hz.{name}": repr(float(hz)) for name, hz in rates.items()})
+    disturbance = loop.options.disturbance
+    if disturbance is not None and hasattr(disturbance, "as_metadata"):
+        record.update(disturbance.as_metadata())
     return record
