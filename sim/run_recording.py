@@ -9,13 +9,13 @@ family at ``hz`` is logged every ``floor(ik_rate / hz)`` IK ticks, so at least a
 - ``tf_hz`` (125 Hz): ``/tf``, world -> ``base`` (the pelvis) and world -> every other
   body (a flat tree: MuJoCo has the world poses at hand; parent-relative transforms would
   cost a quaternion product per body and tick);
-- ``state_hz`` (62.5 Hz): ``/com/measured``; ``/com/reference`` (the CoM target given to
+- ``state_hz`` (50 Hz): ``/com/measured``; ``/com/reference`` (the CoM target given to
   the IK, i.e. the plan plus the capture-point correction, with the plan's velocity);
   ``/zmp``, the projected ZMP (10) of the measured CoM pushed along ``g - xdd_ref``
   (the plan's acceleration) onto the support height of the plan's nearest instant;
 - ``qpos_hz`` (31.25 Hz): ``/qpos`` and ``/joint_states`` (the video replays ``/qpos`` at
   30 fps);
-- ``contacts_hz`` (62.5 Hz): ``/contacts`` (per contact: planned and measured force,
+- ``contacts_hz`` (50 Hz): ``/contacts`` (per contact: planned and measured force,
   measured point), ``/balance``;
 - ``scene_hz`` (25 Hz): ``/scene`` (support polygons, contact points, force arrows,
   CoM, ZMP);
@@ -57,9 +57,9 @@ class RecordingRates:
     """Minimum rate of each topic family, in [Hz] (see the module docstring)."""
 
     tf_hz: float = 125.0
-    state_hz: float = 62.5
+    state_hz: float = 50.0
     qpos_hz: float = 31.25
-    contacts_hz: float = 62.5
+    contacts_hz: float = 50.0
     scene_hz: float = 25.0
 
     def every(self, ik_rate_hz: float) -> dict[str, int]:

@@ -20,7 +20,9 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from mcwalk.errors import LogError
 from mcwalk.sim import log_topics as topics
+from mcwalk.sim.log_reader import read_log
 
 # MuJoCo is imported inside the tests, not here: its GL backend is fixed at its first
 # import, and tests/test_recorder.py renders video (MUJOCO_GL=egl set by replay_video).
@@ -212,16 +214,18 @@ def test_killed_run_is_replayed_and_repaired(tmp_path: Path) -> None:
                              "aqp", "--out", str(path)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
     try:
-        # Attachments and metadata are flushed at open; then one chunk per MPC update.
+        # Attachments and metadata are flushed at open; then one chunk per MPC update. Kill
+        # once the file (read as a truncated log, as replay will) holds 2 MPC updates: a
+        # threshold on the file's size alone raced with the attachments being written.
         deadline = time.monotonic() + 120
-        opened = 0
         while time.monotonic() < deadline and proc.poll() is None:
-            size = path.stat().st_size if path.exists() else 0
-            if opened == 0 and size > 1_000_000:
-                opened = size
-            if opened and size > opened + 200_000:
-                break
-            time.sleep(0.02)
+            if path.exists() and path.stat().st_size > 1_000_000:
+                try:
+                    if len(read_log(path).topic(topics.MPC)) >= 2:
+                        break
+                except LogError:
+                    pass  # not even the attachments yet
+            time.sleep(0.05)
         assert proc.poll() is None, "the run ended before it could be killed"
         proc.send_signal(signal.SIGKILL)
     finally:
