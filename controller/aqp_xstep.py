@@ -78,16 +78,24 @@ class XStep:
         self._warm: tuple[FloatArray, FloatArray] | None = None
 
     def _constraint_matrix(self, dt: float) -> sp.csc_matrix:
+        """The rows listed in the module docstring, built as COO triplets (one pass)."""
         k, n1 = self.num_steps, self.n1
-        e0 = sp.csr_matrix(([1.0], ([0], [0])), shape=(1, n1))
-        ek = sp.csr_matrix(([1.0], ([0], [k])), shape=(1, n1))
-        vk = sp.csr_matrix(([-1.0, 1.0], ([0, 0], [k - 1, k])), shape=(1, n1))
-        d = sp.csr_matrix(acceleration_operator(k, dt))
-        eye3 = sp.identity(3, format="csr")
-        z_sel = sp.hstack([sp.csr_matrix((n1, 2 * n1)), sp.identity(n1)])
-        return sp.vstack([
-            sp.kron(eye3, e0), sp.kron(eye3, ek), sp.kron(eye3, vk), sp.kron(eye3, d), z_sel,
-        ]).tocsc()
+        d_rows, d_cols = np.nonzero(acceleration_operator(k, dt))
+        d_vals = acceleration_operator(k, dt)[d_rows, d_cols]
+        rows, cols, vals = [], [], []
+        for c in range(3):
+            base = c * n1
+            rows += [c, 3 + c, 6 + c, 6 + c]
+            cols += [base, base + k, base + k - 1, base + k]
+            vals += [1.0, 1.0, -1.0, 1.0]
+            rows += list(9 + c * k + d_rows)
+            cols += list(base + d_cols)
+            vals += list(d_vals)
+        z0 = 9 + 3 * k
+        rows += list(range(z0, z0 + n1))
+        cols += list(range(2 * n1, 3 * n1))
+        vals += [1.0] * n1
+        return sp.csc_matrix((vals, (rows, cols)), shape=(z0 + n1, 3 * n1))
 
     def set_horizon(self, horizon: Horizon) -> None:
         """Set the bounds of ``horizon`` (and set OSQP up on first use or a new ``dt``)."""

@@ -119,6 +119,11 @@ class Contact:
         """Number of contact points (4 or 1)."""
         return 4 if self.kind == "rectangle" else 1
 
+    @cached_property
+    def phase_vertices(self) -> tuple[FloatArray, ...]:
+        """:meth:`vertices_in_world` of every phase, in phase order (computed once)."""
+        return tuple(self.vertices_in_world(p) for p in self.phases)
+
     def vertices_in_world(self, phase: Phase) -> FloatArray:
         """The contact points of ``phase`` in the world frame, shape (num_points, 3), in [m]."""
         return phase.position + self.vertices_in_contact @ phase.rotation.T
@@ -239,29 +244,28 @@ class ContactPlan:
             per_contact,
         ).astype(float)
         heights = np.full(num_t, np.nan)
+        foot_z_sum = np.zeros(num_t)
+        foot_count = np.zeros(num_t)
+        clamped = np.minimum(times, self.duration)
         offset = 0
         for contact, count in zip(self.contacts, per_contact, strict=True):
             cols = slice(offset, offset + count)
-            for k, t in enumerate(times):
-                t_clamped = min(t, self.duration)
-                phase = contact.active_phase(t_clamped, self.duration)
+            vertices = contact.phase_vertices  # computed once per contact
+            index = {id(p): i for i, p in enumerate(contact.phases)}
+            for k, t in enumerate(clamped):
+                phase = contact.active_phase(float(t), self.duration)
                 is_active = phase is not None
                 if phase is None:
-                    phase = contact.nearest_phase(t_clamped, self.duration)
-                points[k, cols] = contact.vertices_in_world(phase)
+                    phase = contact.nearest_phase(float(t), self.duration)
+                points[k, cols] = vertices[index[id(phase)]]
                 normals[k, cols] = phase.normal / np.linalg.norm(phase.normal)
                 active[k, cols] = is_active
+                if is_active and contact.kind == "rectangle":
+                    foot_z_sum[k] += phase.position[2]
+                    foot_count[k] += 1
             offset += count
-        for k, t in enumerate(times):
-            t_clamped = min(t, self.duration)
-            zs = [
-                p.position[2]
-                for c in self.contacts
-                if c.kind == "rectangle"
-                and (p := c.active_phase(t_clamped, self.duration)) is not None
-            ]
-            if zs:
-                heights[k] = float(np.mean(zs))
+        with_feet = foot_count > 0
+        heights[with_feet] = foot_z_sum[with_feet] / foot_count[with_feet]
         known = ~np.isnan(heights)
         if not known.any():
             heights[:] = 0.0

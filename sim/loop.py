@@ -23,6 +23,7 @@ from mcwalk.controller.limb_motion import LimbMotion, LimbMotionOptions
 from mcwalk.controller.mpc import MpcOptions, MpcUpdate, RecedingHorizonMpc
 from mcwalk.controller.planner import make_planner
 from mcwalk.controller.scenario import Scenario
+from mcwalk.controller.trajectory import ComSample
 from mcwalk.controller.wbik import IkOptions, IkTargets, WholeBodyIk
 from mcwalk.errors import InputError, SolverError
 from mcwalk.sim.fall import FallDetector
@@ -212,6 +213,7 @@ class ClosedLoop:
         self.dldt = np.zeros(3)
         self.com_target = np.zeros(3)
         self.last_update: MpcUpdate | None = None
+        self.reference: ComSample | None = None
 
     # ------------------------------------------------------------------ measurements
 
@@ -257,7 +259,7 @@ class ClosedLoop:
 
     def ik_targets(self, t: float) -> IkTargets:
         """CoM (reference + DCM correction) and limb targets at time ``t``."""
-        ref = self.mpc.reference(t)
+        ref = self.reference = self.mpc.reference(t)
         g = abs(self.scenario.gravity[2])
         # The support height of the last MPC tick's horizon (sampling the contact plan at
         # every IK tick would cost more than the IK).
@@ -331,7 +333,7 @@ class ClosedLoop:
     def _accumulate(self) -> None:
         m = self.metrics
         self._hand_forces()
-        ref = self.mpc.reference(self.t)
+        ref = self.reference if self.reference is not None else self.mpc.reference(self.t)
         m.com_errors.append(float(np.linalg.norm(self.com_true - ref.position)))
         if self.t > self.options.ik_period * 2:
             m.max_dldt = max(m.max_dldt, float(np.linalg.norm(self.dldt)))
