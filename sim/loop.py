@@ -214,6 +214,8 @@ class ClosedLoop:
         self.com_target = np.zeros(3)
         self.last_update: MpcUpdate | None = None
         self.reference: ComSample | None = None
+        self._forces: dict[str, np.ndarray] | None = None
+        self._forces_time = -1.0
 
     # ------------------------------------------------------------------ measurements
 
@@ -237,7 +239,18 @@ class ClosedLoop:
         self.dldt = (self.angular_momentum - previous) / self.options.ik_period
 
     def contact_forces(self) -> dict[str, np.ndarray]:
-        """Measured force of the world on each contact geom, world frame, in [N]."""
+        """Measured force of the world on each contact geom, world frame, in [N].
+
+        Computed once per physics state (the summary's hand forces and the recorder both
+        ask for it at the same instant); the arrays returned are shared: do not modify.
+        """
+        if self._forces_time == self.data.time and self._forces is not None:
+            return self._forces
+        self._forces = self._compute_contact_forces()
+        self._forces_time = float(self.data.time)
+        return self._forces
+
+    def _compute_contact_forces(self) -> dict[str, np.ndarray]:
         out = {g: np.zeros(3) for g in self.names.FOOT_GEOMS + self.names.HAND_GEOMS}
         ids = {self.model.geom(g).id: g for g in out}
         wrench = np.zeros(6)

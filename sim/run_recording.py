@@ -19,7 +19,7 @@ family at ``hz`` is logged every ``floor(ik_rate / hz)`` IK ticks, so at least a
   measured point), ``/balance``;
 - ``scene_hz`` (25 Hz): ``/scene`` (support polygons, contact points, force arrows,
   CoM, ZMP);
-- every IK tick: ``/ik`` (its solve time).
+- with ``/tf``: ``/ik`` (the solve time of that IK tick).
 
 Planned force of contact ``c`` at time ``t``: ``sum_{j in c} alpha_j (x - c_j)`` over the
 contact's points, from the current plan at its instant nearest to ``t`` (``x`` the planned
@@ -221,7 +221,8 @@ class RunRecorder:
             self._setup(loop)
         k, every, t, rec = self._tick, self._every, loop.t, self.recorder
         self._tick += 1
-        if k % every["tf"] == 0:
+        tf_tick = k % every["tf"] == 0
+        if tf_tick:
             self._log_tf(loop, t)
         state, scene = k % every["state"] == 0, k % every["scene"] == 0
         zmp: np.ndarray | None = None
@@ -242,7 +243,7 @@ class RunRecorder:
             self._log_contacts(loop, t, with_polygons=False)
         if scene:
             self._log_scene(loop, t, zmp)
-        if loop.metrics.ik_ms:
+        if tf_tick and loop.metrics.ik_ms:  # the IK's solve time, at the /tf rate
             rec.ik(t, loop.metrics.ik_ms[-1])
         self.elapsed_s += time.perf_counter() - start
 

@@ -131,15 +131,16 @@ def test_round_trip_with_the_plain_mcap_reader(walk_run: tuple[Path, dict[str, A
     assert (run["scenario"], run["planner"], run["seed"]) == ("walk", "aqp", "0")
     assert options_from_json(run["loop_options"]) == LoopOptions()
 
-    # Counts: one /mpc and /com/plan per MPC update, one /status and /summary, an /ik per
-    # IK tick, and each decimated topic at its rate.
+    # Counts: one /mpc and /com/plan per MPC update, one /status and /summary, an /ik with
+    # every /tf (every other IK tick), and each decimated topic at its rate.
     n_mpc = summary["mpc_updates"]
     assert len(times[topics.MPC]) == len(times[topics.COM_PLAN]) == n_mpc
     assert len(times[topics.STATUS]) == len(times[topics.SUMMARY]) == 1
     end_ns = int(round(summary["sim_time_s"] * 1e9))
-    n_ik = len(times[topics.IK])
-    assert abs(n_ik - summary["sim_time_s"] * IK_RATE_HZ) <= 2
     every = RecordingRates().every(IK_RATE_HZ)
+    n_ik = int(summary["sim_time_s"] * IK_RATE_HZ + 1e-6) + 1  # IK ticks, t = 0 included
+    assert abs(len(times[topics.IK]) - n_ik / every["tf"]) <= 2
+    assert len(times[topics.IK]) == len(times[topics.TF])
     for topic, family in ((topics.TF, "tf"), (topics.QPOS, "qpos"),
                           (topics.JOINT_STATES, "qpos"), (topics.COM_MEASURED, "state"),
                           (topics.COM_REFERENCE, "state")):
