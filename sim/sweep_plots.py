@@ -109,11 +109,20 @@ def plot_survival_from_rows(rows: Sequence[dict[str, Any]], path: Path, title: s
             xs = sorted(by_impulse)
             ys = [np.mean(by_impulse[x]) for x in xs]
             ax.plot(xs, ys, "o-", label=f"{planner} {kind}")
-        _bounds(ax, direction)
-        ax.set_title(direction)
-        ax.set_xlabel("impulse [N s]")
-        ax.set_ylim(-0.05, 1.05)
-        ax.legend(fontsize=7)
+        _survival_axes(ax, direction)
+    return _save_survival(plt, fig, axes, title, path)
+
+
+def _survival_axes(ax: Any, direction: str) -> None:
+    """Bounds, title, labels and legend of one direction's survival panel."""
+    _bounds(ax, direction)
+    ax.set_title(direction)
+    ax.set_xlabel("impulse [N s]")
+    ax.set_ylim(-0.05, 1.05)
+    ax.legend(fontsize=7)
+
+
+def _save_survival(plt: Any, fig: Any, axes: Any, title: str, path: Path) -> Path:
     for row in axes:
         row[0].set_ylabel("survival rate")
     fig.suptitle(textwrap.fill(title, 130), fontsize=7)
@@ -146,18 +155,8 @@ def plot_survival_from_thresholds(thresholds: Sequence[Threshold], path: Path,
         for (planner, kind), values in sorted(cells.items()):
             rate = [(np.asarray(values) > j).mean() for j in grid]
             ax.step(grid, rate, where="post", label=f"{planner} {kind} ({len(values)} moments)")
-        _bounds(ax, direction)
-        ax.set_title(direction)
-        ax.set_xlabel("impulse [N s]")
-        ax.set_ylim(-0.05, 1.05)
-        ax.legend(fontsize=7)
-    for row in axes:
-        row[0].set_ylabel("survival rate")
-    fig.suptitle(textwrap.fill(title, 130), fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+        _survival_axes(ax, direction)
+    return _save_survival(plt, fig, axes, title, path)
 
 
 def plot_thresholds(thresholds: Sequence[Threshold], path: Path, title: str) -> Path:
