@@ -117,7 +117,7 @@ def alpha_step(horizon: Horizon, com: FloatArray) -> tuple[FloatArray, FloatArra
     b = horizon.mass * (horizon.gravity - acc)
     upper = None
     max_force = horizon.contacts.max_force
-    if np.isfinite(max_force).any():
+    if max_force.min(initial=np.inf) < np.inf:
         # A limb's force bound |f_j| = alpha_j |c_j - x| <= F_j is a bound on alpha_j.
         dist = np.linalg.norm(w, axis=1)  # (K, N)
         upper = np.where(np.isfinite(max_force)[None, :],
@@ -187,18 +187,20 @@ class AqpPlanner:
                 com, iters, j1 = xstep.solve(horizon, alpha, com)
                 iterations += iters
                 history.append(j1)
-        acc = np.vstack([accelerations(com, horizon.com_velocity, horizon.dt),
-                         np.full((1, 3), np.nan)])
+        acc = np.empty((k + 1, 3))
+        acc[:k] = accelerations(com, horizon.com_velocity, horizon.dt)
         acc[k] = acc[k - 1]  # no acceleration at t_K in (7): repeat, flagged in acc_defined
-        vel = np.vstack([horizon.com_velocity, np.diff(com, axis=0) / horizon.dt])
+        vel = np.empty((k + 1, 3))
+        vel[0] = horizon.com_velocity
+        vel[1:] = (com[1:] - com[:-1]) / horizon.dt
         # The multipliers that go with the returned trajectory: one more alpha-step (about
         # 50 us). Its per-step residual is the balance residual of (5) at the solution.
-        contacts = horizon.contacts
         if self.options.num_qps % 2 == 0:  # the last subproblem was an x-step
             alpha, residual = alpha_step(horizon, com)
         weight = horizon.mass * float(np.linalg.norm(horizon.gravity))
-        feasible = bool(np.all(residual <= self.options.feasibility_tolerance * weight))
-        alpha = np.where(contacts.active, alpha, 0.0)
+        worst = float(residual.max())
+        feasible = worst <= self.options.feasibility_tolerance * weight
+        # alpha is already 0 at inactive contacts (the NNLS's mask) and at t_K.
         stats = SolveStats(
             planner=self.name,
             status="solved",
@@ -207,7 +209,7 @@ class AqpPlanner:
             iterations=iterations,
             solve_ms=(time.perf_counter() - start) * 1e3,
             objective_history=tuple(history),
-            extra={"balance_residual_max": float(residual.max())},
+            extra={"balance_residual_max": worst},
         )
         defined = np.ones(k + 1, dtype=bool)
         defined[k] = False

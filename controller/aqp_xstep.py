@@ -117,9 +117,12 @@ class XStep:
         z_u = np.where(has & (h_hi is not None), top + (h_hi or 0.0), _INF)
         self._l = np.concatenate([x0, xf, np.full(3, -vel), acc_l, z_l])
         self._u = np.concatenate([x0, xf, np.full(3, vel), acc_u, z_u])
+        self._bounds_changed = True  # sent to OSQP with the next x-step only
         if self._solver is None or self._dt != dt:
             self._dt = dt
             self._d = acceleration_operator(k, dt)
+            self._minus_d = -self._d
+            self._diag = np.arange(k)
             self._a_matrix = self._constraint_matrix(dt)
             self._setup_needed = True
 
@@ -128,14 +131,15 @@ class XStep:
         act = horizon.contacts.active[:k]
         al = np.where(act, alpha[:k], 0.0)  # (K, N)
         s = al.sum(axis=1)  # (K,)
-        r = -self._d.copy()
-        r[np.arange(k), np.arange(k)] += s / m
+        r = self._minus_d.copy()
+        r[self._diag, self._diag] += s / m
         # Constant part per coordinate, in [m/s^2] (scaled by 1/M).
         pulled = np.einsum("tn,tnk->tk", al, horizon.contacts.points[:k]) / m  # (K, 3)
         const = horizon.gravity[None, :] - pulled
         const[0] += horizon.com_velocity / horizon.dt  # the xd_0 term of xdd_0
         rtr = 2.0 * r.T @ r
-        p_data = np.tile(rtr[self._band_rows, self._band_cols], 3)
+        band = rtr[self._band_rows, self._band_cols]
+        p_data = np.concatenate((band, band, band))
         q = 2.0 * (r.T @ const).T.ravel()  # coordinate-major
         self._constant = float(np.sum(const * const))
         return p_data, q
@@ -171,7 +175,11 @@ class XStep:
             self._setup_needed = False
             self._perm = np.lexsort((rows, cols))  # COO -> CSC order of p_mat.data
         else:
-            self._solver.update(Px=p_data[self._perm], q=q, l=self._l, u=self._u)
+            if self._bounds_changed:
+                self._solver.update(Px=p_data[self._perm], q=q, l=self._l, u=self._u)
+            else:  # the alternation's later x-steps share the horizon's bounds
+                self._solver.update(Px=p_data[self._perm], q=q)
+        self._bounds_changed = False
         if self._solver is not None:
             self._solver.warm_start(x=com_guess.T.ravel())
         res = self._solver.solve(raise_error=False)  # the status is checked below

@@ -203,11 +203,13 @@ def nnls3(w: FloatArray, b: FloatArray, mask: BoolArray,
     x = np.zeros((num_t, n))
     size = np.zeros(num_t, dtype=np.int64)
     residual = np.zeros(num_t)
-    ub = (np.full((num_t, n), np.inf) if upper is None
-          else np.ascontiguousarray(np.broadcast_to(upper, (num_t, n)), dtype=np.float64))
-    if (ub < 0).any() or np.isnan(ub).any():
-        raise ValueError("nnls3: upper bounds must be >= 0")
-    if int((mask & np.isfinite(ub)).sum(axis=1).max(initial=0)) > 6:
-        raise ValueError("nnls3: at most 6 bounded columns per problem")
+    if upper is None:
+        ub = np.full((num_t, n), np.inf)
+    else:  # validated only when given: this runs three times per AQP solve
+        ub = np.ascontiguousarray(np.broadcast_to(upper, (num_t, n)), dtype=np.float64)
+        if (ub < 0).any() or np.isnan(ub).any():
+            raise ValueError("nnls3: upper bounds must be >= 0")
+        if int((mask & np.isfinite(ub)).sum(axis=1).max(initial=0)) > 6:
+            raise ValueError("nnls3: at most 6 bounded columns per problem")
     _solve_all(w, b, mask, ub, x, size, residual)
     return BatchedNnlsResult(x=x, residual=residual, support_size=size)
