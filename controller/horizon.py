@@ -80,6 +80,63 @@ class Horizon:
         return np.where(np.isfinite(top), top, np.nan)
 
 
+def sub_horizon(
+    scenario: Scenario,
+    t0: float,
+    num_steps: int,
+    com_position: FloatArray,
+    com_velocity: FloatArray,
+    com_final: FloatArray,
+    com_acceleration: FloatArray | None = None,
+    mass: float | None = None,
+    terminal_velocity_zero: bool | None = None,
+) -> Horizon:
+    """The horizon ``t0 .. t0 + K dt`` of ``scenario`` from a given CoM state.
+
+    Instants past the scenario's end keep its final contacts and reference. The contact
+    plan is sampled once (the reference's support heights come from the same samples).
+
+    Args:
+        scenario: The scenario (contacts, bounds, reference).
+        t0: Start of the horizon, in [s].
+        num_steps: ``K``.
+        com_position: Initial CoM position, in [m].
+        com_velocity: Initial CoM velocity, in [m/s].
+        com_final: Terminal CoM target at ``t0 + K dt``, in [m].
+        com_acceleration: Initial CoM acceleration, in [m/s^2] (FPP-SCA), default 0.
+        mass: Robot mass, in [kg] (default: the scenario's).
+        terminal_velocity_zero: Override of the scenario's terminal velocity condition.
+
+    Raises:
+        InputError: The scenario takes its mass from the model and none is given.
+    """
+    times = t0 + np.arange(num_steps + 1, dtype=np.float64) * scenario.dt
+    m = scenario.mass if mass is None else mass
+    if m is None:
+        raise InputError(
+            f"scenario '{scenario.name}' takes its mass from the robot model: pass mass="
+        )
+    contacts = scenario.contact_plan.sample(times)
+    return Horizon(
+        times=times,
+        dt=scenario.dt,
+        mass=float(m),
+        gravity=scenario.gravity,
+        com_position=np.asarray(com_position, dtype=float),
+        com_velocity=np.asarray(com_velocity, dtype=float),
+        com_acceleration=(np.zeros(3) if com_acceleration is None
+                          else np.asarray(com_acceleration, dtype=float)),
+        com_final=np.asarray(com_final, dtype=float),
+        terminal_velocity_zero=(scenario.terminal_velocity_zero
+                                if terminal_velocity_zero is None else terminal_velocity_zero),
+        a_max=scenario.a_max,
+        contacts=contacts,
+        com_reference=scenario.com_reference(times, contacts.support_height),
+        max_height_above_support=scenario.max_height_above_support,
+        min_height_above_support=scenario.min_height_above_support,
+    )
+
+
 def full_horizon(scenario: Scenario, mass: float | None = None) -> Horizon:
     """The whole scenario as one horizon (``K = duration / dt``), from ``x(0)`` to ``x(T)``.
 
@@ -87,25 +144,5 @@ def full_horizon(scenario: Scenario, mass: float | None = None) -> Horizon:
         scenario: The scenario.
         mass: Robot mass in [kg]; required when the scenario takes it from the model.
     """
-    times = scenario.times()
-    m = scenario.mass if mass is None else mass
-    if m is None:
-        raise InputError(
-            f"scenario '{scenario.name}' takes its mass from the robot model: pass mass="
-        )
-    return Horizon(
-        times=times,
-        dt=scenario.dt,
-        mass=float(m),
-        gravity=scenario.gravity,
-        com_position=scenario.com_initial_position,
-        com_velocity=scenario.com_initial_velocity,
-        com_acceleration=np.zeros(3),
-        com_final=scenario.com_final_position,
-        terminal_velocity_zero=scenario.terminal_velocity_zero,
-        a_max=scenario.a_max,
-        contacts=scenario.contact_plan.sample(times),
-        com_reference=scenario.com_reference(times),
-        max_height_above_support=scenario.max_height_above_support,
-        min_height_above_support=scenario.min_height_above_support,
-    )
+    return sub_horizon(scenario, 0.0, scenario.num_steps, scenario.com_initial_position,
+                       scenario.com_initial_velocity, scenario.com_final_position, mass=mass)

@@ -30,10 +30,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mcwalk.controller.contact_plan import FloatArray
-from mcwalk.controller.horizon import Horizon
+from mcwalk.controller.horizon import Horizon, sub_horizon
 from mcwalk.controller.plan import Plan, SolveStats
 from mcwalk.controller.planner import Planner
-from mcwalk.controller.receding import shift_warm_start, sub_horizon
+from mcwalk.controller.receding import shift_warm_start
 from mcwalk.controller.scenario import Scenario
 from mcwalk.controller.trajectory import ComSample, sample_plan
 from mcwalk.errors import InfeasibleError, InputError, SolverError

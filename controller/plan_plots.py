@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -53,17 +54,9 @@ def plot_plan(report: PlanReport, out_dir: Path, name: str) -> list[Path]:
     zmp = report.zmp[p.acc_defined]
     ax.plot(zmp[:, 0], zmp[:, 1], "x-", color="tab:red", ms=4, lw=0.8,
             label="projected ZMP (10)")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(title)
-    path = out_dir / f"{name}_{p.stats.planner}_xy.png"
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    paths.append(path)
+    paths.append(_finish(plt, fig, ax, ("x [m]", "y [m]"), title,
+                         out_dir / f"{name}_{p.stats.planner}_xy.png"))
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
     ax.plot(p.times, p.com[:, 2], "o-", color="k", ms=3, label="CoM height")
@@ -73,14 +66,20 @@ def plot_plan(report: PlanReport, out_dir: Path, name: str) -> list[Path]:
     if flight.any():
         ax.fill_between(p.times, 0, 1, where=flight, transform=ax.get_xaxis_transform(),
                         color="orange", alpha=0.2, label="no contact")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("z [m]")
+    paths.append(_finish(plt, fig, ax, ("t [s]", "z [m]"), title,
+                         out_dir / f"{name}_{p.stats.planner}_z.png"))
+    return paths
+
+
+def _finish(plt: Any, fig: Any, ax: Any, labels: tuple[str, str], title: str,
+            path: Path) -> Path:
+    """Labels, grid, legend and title of one plot; write it to ``path`` and close it."""
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title)
-    path = out_dir / f"{name}_{p.stats.planner}_z.png"
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    paths.append(path)
-    return paths
+    return path

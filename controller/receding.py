@@ -1,65 +1,14 @@
-"""Short horizons inside a scenario, for the receding-horizon MPC and its benchmarks."""
+"""The receding-horizon warm start: a previous plan resampled at a new horizon's instants.
+
+The short horizons themselves are built by :func:`mcwalk.controller.horizon.sub_horizon`.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from mcwalk.controller.contact_plan import FloatArray
-from mcwalk.controller.horizon import Horizon
 from mcwalk.controller.plan import Plan, WarmStart
-from mcwalk.controller.scenario import Scenario
-
-
-def sub_horizon(
-    scenario: Scenario,
-    t0: float,
-    num_steps: int,
-    com_position: FloatArray,
-    com_velocity: FloatArray,
-    com_final: FloatArray,
-    com_acceleration: FloatArray | None = None,
-    mass: float | None = None,
-    terminal_velocity_zero: bool | None = None,
-) -> Horizon:
-    """The horizon ``t0 .. t0 + K dt`` of ``scenario`` from a given CoM state.
-
-    Instants past the scenario's end keep its final contacts and reference.
-
-    Args:
-        scenario: The scenario (contacts, bounds, reference).
-        t0: Start of the horizon, in [s].
-        num_steps: ``K``.
-        com_position: Initial CoM position, in [m].
-        com_velocity: Initial CoM velocity, in [m/s].
-        com_final: Terminal CoM target at ``t0 + K dt``, in [m].
-        com_acceleration: Initial CoM acceleration, in [m/s^2] (FPP-SCA), default 0.
-        mass: Robot mass, in [kg] (default: the scenario's).
-        terminal_velocity_zero: Override of the scenario's terminal velocity condition.
-    """
-    times = t0 + np.arange(num_steps + 1, dtype=np.float64) * scenario.dt
-    m = scenario.mass if mass is None else mass
-    if m is None:
-        from mcwalk.errors import InputError
-
-        raise InputError(f"scenario '{scenario.name}' takes its mass from the model: pass mass=")
-    return Horizon(
-        times=times,
-        dt=scenario.dt,
-        mass=float(m),
-        gravity=scenario.gravity,
-        com_position=np.asarray(com_position, dtype=float),
-        com_velocity=np.asarray(com_velocity, dtype=float),
-        com_acceleration=(np.zeros(3) if com_acceleration is None
-                          else np.asarray(com_acceleration, dtype=float)),
-        com_final=np.asarray(com_final, dtype=float),
-        terminal_velocity_zero=(scenario.terminal_velocity_zero
-                                if terminal_velocity_zero is None else terminal_velocity_zero),
-        a_max=scenario.a_max,
-        contacts=scenario.contact_plan.sample(times),
-        com_reference=scenario.com_reference(times),
-        max_height_above_support=scenario.max_height_above_support,
-        min_height_above_support=scenario.min_height_above_support,
-    )
 
 
 def shift_warm_start(previous: Plan, times: FloatArray) -> WarmStart:

@@ -112,17 +112,24 @@ class Scenario:
         """The instants ``t_i = i dt``, ``i = 0..K``, in [s]."""
         return np.arange(self.num_steps + 1, dtype=np.float64) * self.dt
 
-    def com_reference(self, times: FloatArray) -> FloatArray:
+    def com_reference(self, times: FloatArray,
+                      support_height: FloatArray | None = None) -> FloatArray:
         """The reference CoM trajectory ``x_r(t)`` of (13), in [m], shape (T, 3).
 
         Horizontally the straight line from ``x(0)`` to ``x(T)``; vertically
         ``com_reference_height`` above the support surface (the mean height of the
         active feet), as in Section 4.3.
+
+        Args:
+            times: Instants, in [s], shape (T,).
+            support_height: The support surface at ``times`` if already sampled
+                (``ContactSamples.support_height``), in [m]; else it is sampled here.
         """
         times = np.asarray(times, dtype=float)
         s = np.clip(times / self.duration, 0.0, 1.0)[:, None]
         ref = (1.0 - s) * self.com_initial_position + s * self.com_final_position
-        support = self.contact_plan.sample(times).support_height
+        support = (self.contact_plan.sample(times).support_height if support_height is None
+                   else np.asarray(support_height, dtype=float))
         ref[:, 2] = support + self.com_reference_height
         return np.asarray(ref, dtype=np.float64)
 

@@ -144,10 +144,6 @@ class WholeBodyIk:
             scaled = {k: v * o.velocity_limit_scale for k, v in velocity_limits.items()}
             self.limits.append(mink.VelocityLimit(model, scaled))
 
-    def reset(self, qpos: FloatArray) -> None:
-        """Restart from a full configuration ``qpos``."""
-        self.configuration.update(np.array(qpos, dtype=float))
-
     def step(self, qpos_measured: FloatArray, targets: IkTargets, dt: float) -> FloatArray:
         """One IK step: re-anchor the base, solve, integrate; returns the commanded ``qpos``.
 

@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 
 from mcwalk.controller.aqp import AqpOptions, AqpPlanner
-from mcwalk.controller.horizon import full_horizon
+from mcwalk.controller.horizon import full_horizon, sub_horizon
 from mcwalk.controller.plan import Plan
-from mcwalk.controller.receding import shift_warm_start, sub_horizon
+from mcwalk.controller.receding import shift_warm_start
 from mcwalk.controller.scenario import load_scenario
 
 RECEDING_K = 16

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from mcwalk.controller.fpp_sca import FppScaOptions, FppScaPlanner
-from mcwalk.controller.horizon import Horizon, full_horizon
+from mcwalk.controller.horizon import Horizon, full_horizon, sub_horizon
 from mcwalk.controller.ipopt_fpp import build_ipopt_problem, solve_ipopt
 from mcwalk.controller.plan import Plan, WarmStart
 from mcwalk.controller.scenario import Scenario, load_scenario
@@ -42,17 +42,10 @@ def receding_horizon(scenario: Scenario, reference: Plan, step: int, mass: float
         mass: Robot mass, in [kg].
         num_steps: ``K``.
     """
-    times = reference.times[step] + scenario.dt * np.arange(num_steps + 1)
     end = min(step + num_steps, reference.num_steps)
-    return Horizon(
-        times=times, dt=scenario.dt, mass=mass, gravity=scenario.gravity,
-        com_position=reference.com[step], com_velocity=reference.com_vel[step],
-        com_acceleration=reference.com_acc[step], com_final=reference.com[end],
-        terminal_velocity_zero=False, a_max=scenario.a_max,
-        contacts=scenario.contact_plan.sample(times),
-        com_reference=scenario.com_reference(times),
-        max_height_above_support=scenario.max_height_above_support,
-        min_height_above_support=scenario.min_height_above_support)
+    return sub_horizon(scenario, float(reference.times[step]), num_steps,
+                       reference.com[step], reference.com_vel[step], reference.com[end],
+                       reference.com_acc[step], mass, terminal_velocity_zero=False)
 
 
 def shifted(jerk: np.ndarray) -> np.ndarray:

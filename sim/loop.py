@@ -129,8 +129,6 @@ class RunMetrics:
     peak_velocity_ratio: float = 0.0
     max_torso_yaw_deg: float = 0.0
     hand_force: dict[str, list[tuple[float, float, float]]] = field(default_factory=dict)
-    feet_airborne_s: float = 0.0
-    longest_flight_s: float = 0.0
 
 
 class ClosedLoop:
@@ -171,8 +169,6 @@ class ClosedLoop:
         if abs(self.n_mpc * self.model.opt.timestep - scenario.dt) > 1e-9:
             raise InputError(f"scenario dt {scenario.dt} s is not a multiple of the physics "
                              f"time step {self.model.opt.timestep} s")
-        sites = tuple(names.CONTACT_SITE_OF[c.name] for c in scenario.contact_plan.contacts
-                      if c.name in names.CONTACT_SITE_OF)
         unknown = [c.name for c in scenario.contact_plan.contacts
                    if c.name not in names.CONTACT_SITE_OF]
         if unknown:
@@ -182,7 +178,6 @@ class ClosedLoop:
         self.ik = WholeBodyIk(self.model, self.data.qpos.copy(), names.CONTACT_SITES,
                               names.TORSO_BODY, names.LEGS, names.VELOCITY_LIMITS,
                               o.ik)
-        self.contact_sites = sites
         self.limbs = LimbMotion(scenario.contact_plan, o.limbs)
         key_options = scenario.planner_options.get(planner_name.replace("-", "_"), {})
         self.mpc = RecedingHorizonMpc(
