@@ -20,16 +20,24 @@ A planner error with a warm start is retried once from the planner's own initial
 tick that fails (a solver error, an infeasible plan, a non-finite result, an overrun of
 its time budget) keeps the previous plan (which is time-indexed, hence already shifted),
 and is counted.
+
+Optionally the first steps of each horizon see the feet larger than the rest
+(``near_steps``, ``near_sole_size``): a closed-loop scenario gives the planner feet smaller
+than the real soles as a margin against tracking errors, but the first steps are fixed by
+the *measured* state, and a state just outside the small feet's capture region makes a
+hard-constrained planner (FPP-SCA) infeasible at step 1 although the real soles still
+balance it. The margin then applies where the plan has time to use it, as constraint
+tightening along the horizon does in robust MPC.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from mcwalk.controller.contact_plan import FloatArray
+from mcwalk.controller.contact_plan import ContactPlan, FloatArray
 from mcwalk.controller.horizon import Horizon, sub_horizon
 from mcwalk.controller.plan import Plan, SolveStats
 from mcwalk.controller.planner import Planner
@@ -55,6 +63,10 @@ class MpcOptions:
             planner's own initial guess: AQP's straight line, FPP-SCA's zero jerk).
         reject_unbalanced: Count a plan the planner reports unbalanced as a failure and
             keep the previous one (else use it, and count it in ``unbalanced``).
+        near_steps: Steps ``1..near_steps`` of each horizon use ``near_sole_size`` for
+            the rectangle contacts (0: off).
+        near_sole_size: ``(length, width)`` of the feet over those steps, in [m] (at most
+            the real soles').
     """
 
     horizon_steps: int = 16
@@ -63,10 +75,18 @@ class MpcOptions:
     budget_ms: float = 100.0
     tick_ms: float = 100.0
     forced_failures: frozenset[int] = field(default_factory=frozenset)
+    near_steps: int = 0
+    near_sole_size: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.horizon_steps < 2:
             raise InputError(f"mpc horizon_steps must be >= 2, got {self.horizon_steps}")
+        if self.near_steps < 0:
+            raise InputError(f"mpc: near_steps must be >= 0, got {self.near_steps}")
+        if self.near_steps > 0 and (self.near_sole_size is None or len(self.near_sole_size)
+                                    != 2 or min(self.near_sole_size) <= 0.0):
+            raise InputError("mpc: near_steps > 0 needs near_sole_size = [length, width] "
+                             f"> 0, got {self.near_sole_size}")
 
 
 @dataclass(frozen=True)
@@ -127,6 +147,13 @@ class RecedingHorizonMpc:
         self.unbalanced = 0
         self.overruns = 0
         self.updates: list[MpcUpdate] = []
+        self._near_plan: ContactPlan | None = None
+        if self.options.near_steps > 0:
+            length, width = self.options.near_sole_size or (0.0, 0.0)
+            size = (float(length), float(width))
+            plan = scenario.contact_plan
+            self._near_plan = replace(plan, contacts=tuple(
+                replace(c, size=size) if c.kind == "rectangle" else c for c in plan.contacts))
 
     def terminal_target(self, t_end: float) -> FloatArray:
         """The derived ``x_f`` at ``t_end`` (see the module docstring), in [m]."""
@@ -150,13 +177,25 @@ class RecedingHorizonMpc:
         k = self.options.horizon_steps
         remaining = int(round((sc.duration - t) / sc.dt))
         if remaining >= k:
-            return sub_horizon(sc, t, k, position, velocity,
-                               self.terminal_target(t + k * sc.dt), acceleration, self.mass)
-        if remaining >= 2:
-            return sub_horizon(sc, t, remaining, position, velocity, sc.com_final_position,
-                               acceleration, self.mass)
-        return sub_horizon(sc, t, k, position, velocity, sc.com_final_position, acceleration,
-                           self.mass, terminal_velocity_zero=True)
+            horizon = sub_horizon(sc, t, k, position, velocity,
+                                  self.terminal_target(t + k * sc.dt), acceleration, self.mass)
+        elif remaining >= 2:
+            horizon = sub_horizon(sc, t, remaining, position, velocity, sc.com_final_position,
+                                  acceleration, self.mass)
+        else:
+            horizon = sub_horizon(sc, t, k, position, velocity, sc.com_final_position,
+                                  acceleration, self.mass, terminal_velocity_zero=True)
+        return self._relax_near_steps(horizon)
+
+    def _relax_near_steps(self, horizon: Horizon) -> Horizon:
+        """Steps ``0..near_steps`` with the feet of ``near_sole_size`` (see the module)."""
+        if self._near_plan is None:
+            return horizon
+        n = min(self.options.near_steps, horizon.num_steps) + 1
+        near = self._near_plan.sample(horizon.times[:n])
+        points = horizon.contacts.points.copy()
+        points[:n] = near.points
+        return replace(horizon, contacts=replace(horizon.contacts, points=points))
 
     def update(self, t: float, position: FloatArray, velocity: FloatArray) -> MpcUpdate:
         """Solve the tick at time ``t`` from the measured CoM ``position`` and ``velocity``.

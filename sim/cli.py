@@ -140,7 +140,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise InputError(f"--seed must be >= 0, got {args.seed}")
     scenario = load_run_scenario(args.scenario)
-    options: LoopOptions = loop_options_for(scenario, disturbance=disturbance_from_args(args))
+    options: LoopOptions = loop_options_for(scenario, args.planner,
+                                           disturbance=disturbance_from_args(args))
     loop = ClosedLoop(scenario, args.planner, options, seed=args.seed)
     path = Path(args.out) if args.out else default_log_path(scenario.name, args.planner)
     observer = open_run_recorder(loop, path, overwrite=bool(args.out))

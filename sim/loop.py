@@ -12,7 +12,7 @@ MPC tick. The MPC stays the source of the plan; the correction only acts on its 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -49,6 +49,9 @@ class LoopOptions:
         mpc_budget_ms: An MPC update slower than this is discarded, in [ms]. Far above the
             100 ms tick by default, so that a run does not depend on the machine's load;
             updates slower than the tick are reported as ``mpc_overruns``.
+        near_steps: The MPC's first steps that see the feet as ``near_sole_size``
+            (see :mod:`mcwalk.controller.mpc`; 0: off).
+        near_sole_size: ``(length, width)`` of the feet over those steps, in [m].
     """
 
     ik_period: float = 0.004
@@ -63,26 +66,50 @@ class LoopOptions:
     velocity_filter_tau: float = 0.05
     mpc_budget_ms: float = 2000.0
     disturbance: Disturbance | None = None
+    near_steps: int = 0
+    near_sole_size: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.near_sole_size is not None:  # a TOML or JSON list
+            object.__setattr__(self, "near_sole_size",
+                               tuple(float(v) for v in self.near_sole_size))
 
 
 _SCENARIO_OPTIONS = ("ik_period", "horizon_steps", "settle_time", "k_dcm", "warm_start",
-                     "reject_unbalanced", "velocity_filter_tau", "mpc_budget_ms")
+                     "reject_unbalanced", "velocity_filter_tau", "mpc_budget_ms",
+                     "near_steps", "near_sole_size")
+_PLANNER_TABLES = ("aqp", "fpp_sca")
 
 
-def loop_options_for(scenario: Scenario, **overrides: Any) -> LoopOptions:
-    """The loop settings of a scenario: its ``[closed_loop]`` table, then ``overrides``.
+def loop_options_for(scenario: Scenario, planner: str | None = None,
+                     **overrides: Any) -> LoopOptions:
+    """The loop settings of a scenario and planner.
+
+    In order: the scenario's ``[closed_loop]`` table, the planner's sub-table
+    (``[closed_loop.aqp]``, ``[closed_loop.fpp_sca]``), then ``overrides``.
 
     Raises:
         ScenarioError: A key of ``[closed_loop]`` that is not a loop setting.
     """
     from mcwalk.errors import ScenarioError
 
-    values: dict[str, Any] = {}
-    for key, value in scenario.closed_loop.items():
-        if key not in _SCENARIO_OPTIONS:
-            raise ScenarioError(f"closed_loop.{key}", "unknown closed-loop setting; expected "
-                                f"one of {', '.join(_SCENARIO_OPTIONS)}", scenario.source)
-        values[key] = value
+    def read(table: Any, path: str) -> dict[str, Any]:
+        values: dict[str, Any] = {}
+        for key, value in table.items():
+            if key not in _SCENARIO_OPTIONS:
+                raise ScenarioError(f"{path}.{key}", "unknown closed-loop setting; expected "
+                                    f"one of {', '.join(_SCENARIO_OPTIONS)}", scenario.source)
+            values[key] = value
+        return values
+
+    common = {k: v for k, v in scenario.closed_loop.items() if k not in _PLANNER_TABLES}
+    values = read(common, "closed_loop")
+    for key in _PLANNER_TABLES:
+        table = scenario.closed_loop.get(key)
+        if table is not None and not isinstance(table, Mapping):
+            raise ScenarioError(f"closed_loop.{key}", "expected a table", scenario.source)
+        if table is not None and planner is not None and planner.replace("-", "_") == key:
+            values.update(read(table, f"closed_loop.{key}"))
     values.update(overrides)
     return LoopOptions(**values)
 
@@ -149,7 +176,7 @@ class ClosedLoop:
 
         self.scenario = scenario
         self.planner_name = planner_name
-        self.options = o = options or loop_options_for(scenario)
+        self.options = o = options or loop_options_for(scenario, planner_name)
         self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.variant = get_variant(scenario.robot_variant)
@@ -185,7 +212,8 @@ class ClosedLoop:
             MpcOptions(horizon_steps=o.horizon_steps, budget_ms=o.mpc_budget_ms,
                        tick_ms=scenario.dt * 1e3,
                        forced_failures=o.forced_mpc_failures, warm_start=o.warm_start,
-                       reject_unbalanced=o.reject_unbalanced))
+                       reject_unbalanced=o.reject_unbalanced, near_steps=o.near_steps,
+                       near_sole_size=o.near_sole_size))
         self.fall = FallDetector(self.model, names.PELVIS_BODY, names.TORSO_BODY,
                                  names.FOOT_GEOMS + names.HAND_GEOMS,
                                  float(self.model.key(names.HALF_SITTING).qpos[2]),

@@ -75,15 +75,16 @@ def run_task(task: SweepTask) -> dict[str, Any]:
     rather than raised, so that one bad run does not end the sweep; anything else raises.
     """
     from mcwalk.controller.scenario import load_run_scenario
-    from mcwalk.sim.loop import ClosedLoop, LoopOptions
+    from mcwalk.sim.loop import ClosedLoop, loop_options_for
 
     row: dict[str, Any] = {"scenario": task.scenario, "planner": task.planner,
                            "seed": task.seed, "disturbance": task.disturbance.label()}
     row.update(dict(task.tags))
-    options = LoopOptions(disturbance=task.disturbance) if task.settle_time is None else \
-        LoopOptions(disturbance=task.disturbance, settle_time=task.settle_time)
     try:
         scenario = load_run_scenario(task.scenario)
+        extra = {} if task.settle_time is None else {"settle_time": task.settle_time}
+        options = loop_options_for(scenario, task.planner, disturbance=task.disturbance,
+                                   **extra)
         summary = ClosedLoop(scenario, task.planner, options, seed=task.seed).run()
     except McwalkError as exc:
         row["error"] = f"{type(exc).__name__}: {exc}"

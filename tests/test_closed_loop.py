@@ -22,7 +22,8 @@ from mcwalk.sim.loop import ClosedLoop, loop_options_for
 def _run(name: str, planner: str, failures: frozenset[int] = frozenset()) -> dict[str, Any]:
     scenario = load_run_scenario(name)
     loop = ClosedLoop(scenario, planner,
-                      loop_options_for(scenario, forced_mpc_failures=failures))
+                      loop_options_for(scenario, planner,
+                                       forced_mpc_failures=failures))
     return loop.run()
 
 
@@ -34,9 +35,8 @@ def _check(summary: dict[str, Any]) -> None:
 
 
 NOT_YET = {
-    ("walk", "fpp-sca"): "fragile: over 6 settings of the DCM gain and velocity filter 2 "
-                         "runs fell and the best ended 5.5 cm from the final CoM; at the "
-                         "defaults the CoM ends 10 cm off with 31 deg of torso yaw",
+    ("walk", "fpp-sca"): "stands, 3 failed ticks, but the CoM overshoots and ends 7.3 cm "
+                         "from the final CoM, worst foot 2.1 cm, torso yaw 10.3 deg",
     ("walk-hand", "aqp"): "stands, the hand bears 20-40 N on the wall, but the CoM and a "
                           "foot end 10 cm off their targets, torso yaw 13 deg",
     ("walk-hand", "fpp-sca"): "stands, but a foot ends 20 cm off and the torso yaws 21 deg",
@@ -91,3 +91,11 @@ def test_walk_hand_hand_bears_load() -> None:
     assert hand["fraction_in_contact"] >= 0.9
     assert hand["measured_mean_n"] > 10.0
     assert 0.0 < hand["measured_over_planned"] < 1.0
+
+
+def test_planner_sub_table_of_closed_loop_applies_to_its_planner_only() -> None:
+    scenario = load_run_scenario("walk")
+    assert loop_options_for(scenario, "fpp-sca").near_steps == 2
+    assert loop_options_for(scenario, "fpp-sca").near_sole_size == (0.22, 0.08)
+    assert loop_options_for(scenario, "aqp").near_steps == 0
+    assert loop_options_for(scenario, "fpp-sca", near_steps=0).near_steps == 0

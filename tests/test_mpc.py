@@ -115,3 +115,30 @@ def test_first_update_failing_without_guide_holds_the_com() -> None:
     assert not update.ok and mpc.failures == 1 and mpc.guide is None
     np.testing.assert_allclose(update.plan.com, np.repeat(sc.com_initial_position[None], 17, 0))
     np.testing.assert_allclose(mpc.reference(0.35).velocity, 0.0)
+
+
+def test_near_steps_widen_the_feet_of_the_first_steps_only() -> None:
+    sc = load_scenario("walk")
+    plain = RecedingHorizonMpc(sc, AqpPlanner(), sc.mass or 0.0)
+    near = RecedingHorizonMpc(sc, AqpPlanner(), sc.mass or 0.0,
+                              MpcOptions(near_steps=2, near_sole_size=(0.22, 0.08)))
+    x, v = sc.com_initial_position, sc.com_initial_velocity
+    a, b = plain.horizon_at(0.5, x, v, None), near.horizon_at(0.5, x, v, None)
+    left = np.flatnonzero(np.array(a.contacts.contact_of_point) == 0)
+    for i in range(a.num_steps + 1):
+        pa, pb = a.contacts.points[i, left], b.contacts.points[i, left]
+        np.testing.assert_allclose(pa.mean(axis=0), pb.mean(axis=0), atol=1e-12)
+        extent = np.ptp(pb[:, :2], axis=0)
+        if i <= 2:
+            np.testing.assert_allclose(extent, [0.22, 0.08], atol=1e-12)
+        else:
+            np.testing.assert_array_equal(pa, pb)
+            np.testing.assert_allclose(extent, sc.contact_plan.contacts[0].size, atol=1e-12)
+
+
+@pytest.mark.parametrize("kwargs", [{"near_steps": -1}, {"near_steps": 2},
+                                    {"near_steps": 2, "near_sole_size": (0.2, 0.0)}])
+def test_near_steps_settings_are_checked(kwargs: dict) -> None:
+    from mcwalk.errors import InputError
+    with pytest.raises(InputError, match="near_"):
+        MpcOptions(**kwargs)
