@@ -127,6 +127,38 @@ def _want_progress(args: argparse.Namespace) -> bool:
     return not args.json and sys.stderr.isatty()
 
 
+def parse_loop_settings(items: list[str]) -> dict[str, object]:
+    """``KEY=VALUE`` overrides of closed-loop settings.
+
+    ``VALUE`` is in TOML syntax, or ``none`` for a setting that can be off.
+
+    Raises:
+        InputError: Not ``KEY=VALUE``, an unknown key, or a value TOML cannot read.
+    """
+    import tomllib
+
+    from mcwalk.sim.loop import SCENARIO_LOOP_SETTINGS
+
+    out: dict[str, object] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise InputError(f"--set expects KEY=VALUE, got {item!r}")
+        if key not in SCENARIO_LOOP_SETTINGS:
+            raise InputError(f"--set: unknown closed-loop setting '{key}'. Available: "
+                             f"{', '.join(SCENARIO_LOOP_SETTINGS)}")
+        if value.strip().lower() == "none":  # TOML has no null: the setting's "off"
+            out[key] = None
+            continue
+        try:
+            out[key] = tomllib.loads(f"v = {value.strip()}")["v"]
+        except tomllib.TOMLDecodeError as exc:
+            raise InputError(f"--set {key}: cannot read {value!r} as a TOML value ({exc})"
+                             ) from None
+    return out
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """A recorded closed-loop run; exit 1 if the robot fell."""
     if args.video:
@@ -141,7 +173,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise InputError(f"--seed must be >= 0, got {args.seed}")
     scenario = load_run_scenario(args.scenario)
     options: LoopOptions = loop_options_for(scenario, args.planner,
-                                           disturbance=disturbance_from_args(args))
+                                           disturbance=disturbance_from_args(args),
+                                           **parse_loop_settings(args.set))
     loop = ClosedLoop(scenario, args.planner, options, seed=args.seed)
     path = Path(args.out) if args.out else default_log_path(scenario.name, args.planner)
     observer = open_run_recorder(loop, path, overwrite=bool(args.out))
@@ -336,6 +369,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="log file (default: logs/<UTC time>_<scenario>_<planner>.mcap)")
     p.add_argument("--seed", type=int, default=0, help="seed of the run's random generator")
     p.add_argument("--video", metavar="FILE.mp4", help="also render the log to an MP4")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a closed-loop setting of the scenario's [closed_loop] "
+                        "table, value in TOML syntax or none (repeatable), e.g. --set "
+                        "k_dcm=0.9 --set near_sole_size=[0.22,0.08]")
     add_disturbance_arguments(p)
     p.set_defaults(func=cmd_run)
 

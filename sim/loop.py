@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import mujoco
 import numpy as np
 
-from mcwalk.controller.limb_motion import LimbMotion, LimbMotionOptions
+from mcwalk.controller.contact_plan import rotation_from_normal
+from mcwalk.controller.limb_motion import LimbMotion, LimbMotionOptions, LimbTarget, smoothstep
 from mcwalk.controller.mpc import MpcOptions, MpcUpdate, RecedingHorizonMpc
 from mcwalk.controller.planner import make_planner
 from mcwalk.controller.scenario import Scenario
@@ -52,6 +53,9 @@ class LoopOptions:
         near_steps: The MPC's first steps that see the feet as ``near_sole_size``
             (see :mod:`mcwalk.controller.mpc`; 0: off).
         near_sole_size: ``(length, width)`` of the feet over those steps, in [m].
+        foot_yaw_latch_force: A foot the plan has in contact, once its measured normal
+            force exceeds this [N], is held at the yaw it landed with (``None``: always
+            at the planned yaw); see :meth:`ClosedLoop.ik_targets`.
     """
 
     ik_period: float = 0.004
@@ -68,6 +72,7 @@ class LoopOptions:
     disturbance: Disturbance | None = None
     near_steps: int = 0
     near_sole_size: tuple[float, float] | None = None
+    foot_yaw_latch_force: float | None = 50.0
 
     def __post_init__(self) -> None:
         if self.near_sole_size is not None:  # a TOML or JSON list
@@ -75,9 +80,11 @@ class LoopOptions:
                                tuple(float(v) for v in self.near_sole_size))
 
 
-_SCENARIO_OPTIONS = ("ik_period", "horizon_steps", "settle_time", "k_dcm", "warm_start",
-                     "reject_unbalanced", "velocity_filter_tau", "mpc_budget_ms",
-                     "near_steps", "near_sole_size")
+#: The settings a scenario's ``[closed_loop]`` table (and ``mcwalk run --set``) may give.
+SCENARIO_LOOP_SETTINGS = ("ik_period", "horizon_steps", "settle_time", "k_dcm",
+                          "warm_start", "reject_unbalanced", "velocity_filter_tau",
+                          "mpc_budget_ms", "near_steps", "near_sole_size",
+                          "foot_yaw_latch_force")
 _PLANNER_TABLES = ("aqp", "fpp_sca")
 
 
@@ -96,9 +103,10 @@ def loop_options_for(scenario: Scenario, planner: str | None = None,
     def read(table: Any, path: str) -> dict[str, Any]:
         values: dict[str, Any] = {}
         for key, value in table.items():
-            if key not in _SCENARIO_OPTIONS:
+            if key not in SCENARIO_LOOP_SETTINGS:
                 raise ScenarioError(f"{path}.{key}", "unknown closed-loop setting; expected "
-                                    f"one of {', '.join(_SCENARIO_OPTIONS)}", scenario.source)
+                                    f"one of {', '.join(SCENARIO_LOOP_SETTINGS)}",
+                                    scenario.source)
             values[key] = value
         return values
 
@@ -239,6 +247,8 @@ class ClosedLoop:
         self.reference: ComSample | None = None
         self._forces: dict[str, np.ndarray] | None = None
         self._forces_time = -1.0
+        self._foot_yaw: dict[str, float] = {}  # contact name -> latched yaw, in [rad]
+        self._swing_yaw_offset: dict[str, float] = {}  # at lift-off: latched - planned
 
     # ------------------------------------------------------------------ measurements
 
@@ -309,9 +319,49 @@ class ClosedLoop:
         target[:2] -= self.options.k_dcm * (xi - xi_ref)[:2]
         limbs = {}
         for contact in self.scenario.contact_plan.contacts:
-            limbs[self.names.CONTACT_SITE_OF[contact.name]] = self.limbs.target(contact, t)
+            limb = self.limbs.target(contact, t)
+            if limb is not None and contact.kind == "rectangle" \
+                    and self.options.foot_yaw_latch_force is not None:
+                limb = self._latch_foot_yaw(contact.name, limb)
+            limbs[self.names.CONTACT_SITE_OF[contact.name]] = limb
         self.com_target = target
         return IkTargets(com=target, limbs=limbs, torso_yaw=0.0)
+
+    def _latch_foot_yaw(self, name: str, limb: LimbTarget) -> LimbTarget:
+        """A landed foot's target keeps the yaw it landed with.
+
+        A foot on the ground cannot be turned by its position servos: commanding it back
+        to the planned yaw after it landed a few degrees off twists the stance leg against
+        the floor's friction, and the hip-yaw servos turn the body instead. So once the
+        plan has the foot in contact and its measured normal force exceeds
+        ``foot_yaw_latch_force``, its orientation target keeps the planned surface normal
+        and the measured yaw; in the next swing the offset to the planned yaw is blended
+        out with the swing's minimum-jerk profile.
+        """
+        planned_yaw = float(np.arctan2(limb.rotation[1, 0], limb.rotation[0, 0]))
+        if not limb.in_contact:
+            if name in self._foot_yaw:  # lift-off
+                offset = self._foot_yaw.pop(name) - planned_yaw
+                self._swing_yaw_offset[name] = float(np.arctan2(np.sin(offset), np.cos(offset)))
+            offset = self._swing_yaw_offset.get(name, 0.0)
+            if offset == 0.0:
+                return limb
+            w = 1.0 if limb.swing_phase is None else smoothstep(limb.swing_phase)
+            if w >= 1.0:
+                self._swing_yaw_offset.pop(name, None)
+                return limb
+            yaw = planned_yaw + (1.0 - w) * offset
+            return replace(limb, rotation=rotation_from_normal(limb.rotation[:, 2], yaw))
+        if name not in self._foot_yaw:
+            self._swing_yaw_offset.pop(name, None)
+            force = self.contact_forces().get(name)
+            threshold = self.options.foot_yaw_latch_force or 0.0
+            if force is None or force @ limb.rotation[:, 2] < threshold:
+                return limb
+            site = self.data.site_xmat[self.model.site(self.names.CONTACT_SITE_OF[name]).id]
+            self._foot_yaw[name] = float(np.arctan2(site[3], site[0]))
+        return replace(limb, rotation=rotation_from_normal(limb.rotation[:, 2],
+                                                           self._foot_yaw[name]))
 
     def mpc_tick(self) -> MpcUpdate:
         """Solve the MPC from the measured CoM."""

@@ -84,3 +84,23 @@ def test_unbalanceable_plan_exits_1(tmp_path: Path) -> None:
     out = _run("plan", str(path), "--planner", "aqp", "--json")
     assert out.returncode == 1
     assert json.loads(out.stdout.strip().splitlines()[-1])["feasible"] is False
+
+
+def test_run_set_parses_loop_settings() -> None:
+    from mcwalk.errors import InputError
+    from mcwalk.sim.cli import parse_loop_settings
+
+    got = parse_loop_settings(["k_dcm=0.9", "near_sole_size = [0.22, 0.08]",
+                               "foot_yaw_latch_force=none", "warm_start=false"])
+    assert got == {"k_dcm": 0.9, "near_sole_size": [0.22, 0.08],
+                   "foot_yaw_latch_force": None, "warm_start": False}
+    for bad, match in (("k_dcm", "KEY=VALUE"), ("kdcm=1", "unknown closed-loop setting"),
+                       ("k_dcm=abc", "TOML")):
+        with pytest.raises(InputError, match=match):
+            parse_loop_settings([bad])
+
+
+def test_run_set_unknown_key_exits_2() -> None:
+    result = _run("run", "walk", "--planner", "aqp", "--set", "kdcm=1", "--json")
+    assert result.returncode == 2
+    assert "kdcm" in result.stderr and "Traceback" not in result.stderr

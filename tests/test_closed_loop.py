@@ -35,13 +35,15 @@ def _check(summary: dict[str, Any]) -> None:
 
 
 NOT_YET = {
-    ("walk", "fpp-sca"): "stands, 3 failed ticks, but the CoM overshoots and ends 7.3 cm "
-                         "from the final CoM, worst foot 2.1 cm, torso yaw 10.3 deg",
-    ("walk-hand", "aqp"): "stands, the hand bears 20-40 N on the wall, but the CoM and a "
-                          "foot end 10 cm off their targets, torso yaw 13 deg",
-    ("walk-hand", "fpp-sca"): "stands, but a foot ends 20 cm off and the torso yaws 21 deg",
+    ("walk", "fpp-sca"): "stands, 4 failed ticks, feet 0.4 cm and yaw 7.3 deg, but the CoM "
+                         "ends 12 cm from the final CoM (0 of 6 neighbouring loop settings "
+                         "meet every target, see the README)",
+    ("walk-hand", "aqp"): "stands, the hand bears 34 N on the wall (94 % of its interval), "
+                          "but the CoM ends 7.7 cm and a foot 12 cm off, torso yaw 15 deg",
+    ("walk-hand", "fpp-sca"): "the right elbow touches the wall (a fall), as in 5 of 6 "
+                              "neighbouring settings without the foot-yaw latch",
     ("stairs-hand", "aqp"): "the closed-loop variant falls in the first step up (torso "
-                            "tilt at about 1.2 s)",
+                            "tilt)",
     ("stairs-hand", "fpp-sca"): "as stairs-hand with aqp",
     ("jump", "aqp"): "no closed-loop jump variant yet",
 }
@@ -99,3 +101,24 @@ def test_planner_sub_table_of_closed_loop_applies_to_its_planner_only() -> None:
     assert loop_options_for(scenario, "fpp-sca").near_sole_size == (0.22, 0.08)
     assert loop_options_for(scenario, "aqp").near_steps == 0
     assert loop_options_for(scenario, "fpp-sca", near_steps=0).near_steps == 0
+
+
+@pytest.mark.parametrize("latch", [50.0, None])
+def test_a_landed_foot_keeps_the_yaw_it_landed_with(latch: float | None) -> None:
+    import mujoco
+
+    scenario = load_run_scenario("walk")
+    loop = ClosedLoop(scenario, "aqp", loop_options_for(scenario, "aqp",
+                                                        foot_yaw_latch_force=latch))
+    yaw = np.radians(5.0)  # the whole robot turned by 5 deg, standing on both feet
+    loop.data.qpos[3:7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+    for _ in range(50):
+        mujoco.mj_step(loop.model, loop.data)
+    loop.measure()
+    loop.mpc_tick()
+    targets = loop.ik_targets(0.1)
+    for site in ("left_sole", "right_sole"):
+        r = targets.limbs[site].rotation
+        got = np.degrees(np.arctan2(r[1, 0], r[0, 0]))
+        assert got == pytest.approx(5.0 if latch is not None else 0.0, abs=0.5)
+        np.testing.assert_allclose(r[:, 2], [0.0, 0.0, 1.0], atol=1e-9)
