@@ -59,9 +59,9 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 def _scenario_mass(scenario: Any) -> float:
     if scenario.mass is not None:
         return float(scenario.mass)
-    from mcwalk.models import robot_mass  # type: ignore[attr-defined]
+    from mcwalk.models import load_twin
 
-    return float(robot_mass(scenario.robot_variant))
+    return float(load_twin(scenario.robot_variant).total_mass)
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
