@@ -78,11 +78,18 @@ class IkTargets:
         com: CoM target, in [m].
         limbs: Target per contact site name (``None``: no task for that limb).
         torso_yaw: Heading of the torso, in [rad].
+        track_com: Whether the CoM task is used (not in flight: no joint motion moves
+            the CoM of a robot in the air).
+        anchor_full: Re-anchor the IK's floating base fully on the measured one at this
+            step, and hold it there during the step (a stiff task on the root body): in
+            flight the limbs are placed relative to the real body by the joints alone.
     """
 
     com: FloatArray
     limbs: Mapping[str, LimbTarget | None] = field(default_factory=dict)
     torso_yaw: float = 0.0
+    track_com: bool = True
+    anchor_full: bool = False
 
 
 def _slerp(a: FloatArray, b: FloatArray, w: float, out: FloatArray) -> FloatArray:
@@ -137,6 +144,9 @@ class WholeBodyIk:
             if name in leg_joints:
                 cost[model.jnt_dofadr[j]] = o.posture_cost
         self.posture_task = mink.PostureTask(model, cost=cost)
+        root = model.body(int(model.jnt_bodyid[0])).name
+        self.base_task = mink.FrameTask(root, "body", position_cost=1e3, orientation_cost=1e3,
+                                        gain=1.0)
         self._limb_kind: dict[str, bool] = {}
         self.posture_task.set_target(np.array(posture, dtype=float))
         self.limits: list[mink.Limit] = [mink.ConfigurationLimit(model)]
@@ -155,7 +165,7 @@ class WholeBodyIk:
         Raises:
             SolverError: mink found no solution, or the result is not finite.
         """
-        rate = self.options.anchor_rate
+        rate = np.inf if targets.anchor_full else self.options.anchor_rate
         if rate > 0.0:
             q = self.configuration.q.copy()
             w = min(1.0, rate * dt)
@@ -163,7 +173,8 @@ class WholeBodyIk:
             q[3:7] = _slerp(q[3:7], qpos_measured[3:7], w, np.empty(4))
             self.configuration.update(q)
         self.com_task.set_target(np.asarray(targets.com, dtype=float))
-        tasks: list[mink.Task] = [self.com_task, self.posture_task]
+        tasks: list[mink.Task] = ([self.com_task, self.posture_task] if targets.track_com
+                                  else [self.posture_task])
         o = self.options
         for name, task in self.limb_tasks.items():
             target = targets.limbs.get(name)
@@ -182,6 +193,9 @@ class WholeBodyIk:
             task.set_target(mink.SE3.from_rotation_and_translation(
                 mink.SO3.from_matrix(target.rotation), target.position))
             tasks.append(task)
+        if targets.anchor_full:
+            self.base_task.set_target_from_configuration(self.configuration)
+            tasks.append(self.base_task)
         c, s = np.cos(targets.torso_yaw), np.sin(targets.torso_yaw)
         torso = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         self.torso_task.set_target(mink.SE3.from_rotation_and_translation(

@@ -13,20 +13,24 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from typing import Any, Protocol
 
 import mujoco
 import numpy as np
 
-from mcwalk.controller.limb_motion import LimbMotion, LimbMotionOptions
+from mcwalk.controller.limb_motion import LimbMotion, LimbMotionOptions, smoothstep
 from mcwalk.controller.mpc import MpcOptions, MpcUpdate, RecedingHorizonMpc
+from mcwalk.controller.plan import Plan
 from mcwalk.controller.planner import make_planner
 from mcwalk.controller.scenario import Scenario
-from mcwalk.controller.trajectory import ComSample
+from mcwalk.controller.trajectory import ComSample, sample_plan
 from mcwalk.controller.wbik import IkOptions, IkTargets, WholeBodyIk
 from mcwalk.errors import InputError, SolverError
 from mcwalk.sim.fall import FallDetector
+
+#: The shortest loss of all foot contacts taken as a flight by the landing logic, in [s].
+MIN_FLIGHT_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -45,6 +49,51 @@ class LoopOptions:
         reject_unbalanced: Keep the previous plan when a new one is not balanced.
         velocity_filter_tau: Time constant of a first-order low-pass filter on the
             measured CoM velocity given to the MPC, in [s] (0: none).
+        flight_com_height: In flight (no foot active in the contact plan), the height of
+            the measured CoM above the soles that the feet are commanded to (never below
+            their swing trajectories), in [m]: the feet follow the body vertically and are
+            ready to land with the legs bent by this much.
+        height_from_plan: Give the MPC the current plan's CoM height and vertical velocity
+            instead of the measured ones (the horizontal state stays measured), until the
+            end of the last planned flight. The IK tracks the height; re-planning it from a
+            measurement that lags a fast vertical reference (a jump's crouch and push-off)
+            restarts the reference below it at every tick, and the target saws. After the
+            flight the measured height is used again: the landing is re-planned from the
+            state the robot lands in (early or late, its height and velocity differ).
+        velocity_feedforward: Fraction of the servos' damping compensated by a velocity
+            feed-forward: each servo's target is the IK's position plus ``f kv / kp`` times
+            the IK's joint velocity (low-passed with ``velocity_feedforward_tau``), so that
+            its force is ``kp (q_ik - q) + kv (f qd_ik - qd)``. 0 (default): the position
+            alone, whose damping term ``-kv qd`` brakes fast motions (a take-off).
+        velocity_feedforward_tau: Time constant of that low-pass filter, in [s].
+        feedforward_window: If > 0, the velocity feed-forward acts only from this long
+            before a planned flight (no foot active in the contact plan) to its end, in
+            [s]: the take-off; elsewhere it amplifies the IK's step-to-step jitter.
+        reference_blend_time: After each MPC tick, the CoM reference goes from the
+            previous plan's to the new plan's over this time, in [s] (minimum-jerk
+            weights; 0: switch at once). A new plan starts at the measured state, so the
+            reference jumps at every tick by the tracking error; near a joint limit (a
+            deep crouch with the ankles at their stop) the IK turns such a jump into a
+            fast knee flexion that lifts the feet.
+        ballistic_reference: Around a planned flight, take the CoM reference from the
+            plan's ballistic arc (the parabola with the acceleration ``g`` through its
+            contact-free instants) from the last stance instant to the end of the flight,
+            and reach the arc's take-off state from the stance instant before with a cubic
+            (Hermite) segment. The plan's own interpolation (velocities by central
+            differences) smooths a 0.1 s push-off into a take-off velocity well below the
+            arc's. No effect in a scenario without a flight.
+        stance_max_height: If set, the CoM target given to the IK out of flight is at
+            most this high above the support, in [m]: at take-off the ballistic reference
+            rises above what straight legs reach, and an unreachable height makes the IK
+            trade it against the CoM's horizontal position.
+        landing_deceleration: If > 0, a measured touchdown after a planned flight (the
+            first IK tick with a sole in contact once the robot has been airborne for at
+            least ``MIN_FLIGHT_S``) starts a landing: the IK's CoM height target
+            decelerates from the measured height and vertical velocity at this rate, in
+            [m/s^2], to rest, until the first MPC tick at or after both the touchdown and
+            the planned end of the flight. A robot still in the air at the planned end
+            stays in flight mode until it touches down. Without it (0) the IK follows the
+            plan from its planned landing instant, whatever the real one.
         disturbance: Pushes, model mismatch, noise and delay (robustness campaigns).
         mpc_budget_ms: An MPC update slower than this is discarded, in [ms]. Far above the
             100 ms tick by default, so that a run does not depend on the machine's load;
@@ -62,18 +111,35 @@ class LoopOptions:
     reject_unbalanced: bool = True
     velocity_filter_tau: float = 0.05
     mpc_budget_ms: float = 2000.0
+    flight_com_height: float = 0.66
+    height_from_plan: bool = False
+    velocity_feedforward: float = 0.0
+    velocity_feedforward_tau: float = 0.01
+    feedforward_window: float = 0.0
+    reference_blend_time: float = 0.0
+    ballistic_reference: bool = True
+    stance_max_height: float | None = None
+    landing_deceleration: float = 0.0
     disturbance: Disturbance | None = None
 
 
 _SCENARIO_OPTIONS = ("ik_period", "horizon_steps", "settle_time", "k_dcm", "warm_start",
-                     "reject_unbalanced", "velocity_filter_tau", "mpc_budget_ms")
+                     "reject_unbalanced", "velocity_filter_tau", "mpc_budget_ms",
+                     "flight_com_height", "height_from_plan", "velocity_feedforward",
+                     "velocity_feedforward_tau", "feedforward_window", "reference_blend_time",
+                     "ballistic_reference", "stance_max_height", "landing_deceleration",
+                     "ik")
 
 
 def loop_options_for(scenario: Scenario, **overrides: Any) -> LoopOptions:
     """The loop settings of a scenario: its ``[closed_loop]`` table, then ``overrides``.
 
+    A ``[closed_loop.ik]`` sub-table sets :class:`IkOptions` fields (the others keep
+    their defaults).
+
     Raises:
-        ScenarioError: A key of ``[closed_loop]`` that is not a loop setting.
+        ScenarioError: A key of ``[closed_loop]`` (or of ``[closed_loop.ik]``) that is not
+            a loop (IK) setting.
     """
     from mcwalk.errors import ScenarioError
 
@@ -83,6 +149,14 @@ def loop_options_for(scenario: Scenario, **overrides: Any) -> LoopOptions:
             raise ScenarioError(f"closed_loop.{key}", "unknown closed-loop setting; expected "
                                 f"one of {', '.join(_SCENARIO_OPTIONS)}", scenario.source)
         values[key] = value
+    if "ik" in values and isinstance(values["ik"], dict):
+        table = values["ik"]
+        known = {f.name for f in fields(IkOptions)}
+        for key in table:
+            if key not in known:
+                raise ScenarioError(f"closed_loop.ik.{key}", "unknown IK setting; expected "
+                                    f"one of {', '.join(sorted(known))}", scenario.source)
+        values["ik"] = IkOptions(**table)
     values.update(overrides)
     return LoopOptions(**values)
 
@@ -128,6 +202,8 @@ class RunMetrics:
     peak_torque_ratio: float = 0.0
     peak_velocity_ratio: float = 0.0
     max_torso_yaw_deg: float = 0.0
+    flight_start: float | None = None
+    flights: list[tuple[float, float]] = field(default_factory=list)
     hand_force: dict[str, list[tuple[float, float, float]]] = field(default_factory=dict)
 
 
@@ -198,7 +274,23 @@ class ClosedLoop:
         self.vel_limit = np.array([names.VELOCITY_LIMITS[self.model.joint(j).name]
                                    for j in self.ctrl_joint])
         self.force_limit = np.abs(self.model.actuator_forcerange[:, 1])
+        #: kv / kp of each position servo, in [s] (biasprm = [0, -kp, -kv]).
+        self.damping_time = -self.model.actuator_biasprm[:, 2] / self.model.actuator_gainprm[:, 0]
+        self.qd_cmd = np.zeros(self.model.nu)
+        #: The planned flights: intervals where the contact plan has no foot active [s].
+        self.flight_intervals: list[tuple[float, float]] = []
+        step = self.model.opt.timestep
+        start: float | None = None
+        for k in range(int(round(scenario.duration / step)) + 1):
+            free = self.in_flight(k * step)
+            if free and start is None:
+                start = k * step
+            elif not free and start is not None:
+                self.flight_intervals.append((start, k * step))
+                start = None
         self.metrics = RunMetrics()
+        self._limb_geoms = {self.model.geom(g).id for g in names.FOOT_GEOMS + names.HAND_GEOMS}
+        self._last_free = 0.0
         self.fell: str | None = None
         self.com = np.zeros(3)
         self.com_true = np.zeros(3)
@@ -208,6 +300,10 @@ class ClosedLoop:
         self.dldt = np.zeros(3)
         self.com_target = np.zeros(3)
         self.last_update: MpcUpdate | None = None
+        self._previous_plan: Plan | None = None
+        self._flight_state: dict[int, dict[str, Any]] = {}
+        self._touchdown: tuple[float, float, float] | None = None
+        self._tick_time = 0.0
         self.reference: ComSample | None = None
         self._forces: dict[str, np.ndarray] | None = None
         self._forces_time = -1.0
@@ -265,9 +361,152 @@ class ClosedLoop:
 
     # ------------------------------------------------------------------ control
 
+    def in_flight(self, t: float) -> bool:
+        """Whether the contact plan has no foot active at ``t`` (a jump's flight)."""
+        feet = [c for c in self.scenario.contact_plan.contacts if c.kind == "rectangle"]
+        duration = self.scenario.duration
+        return bool(feet) and all(c.active_phase(min(t, duration), duration) is None
+                                  for c in feet)
+
+    def _ballistic_reference(self, t: float) -> ComSample | None:
+        """The reference from the plan's ballistic arc around a flight (or ``None``)."""
+        plan = self.mpc.plan
+        if plan is None or not self.options.ballistic_reference or plan.num_steps < 2:
+            return None
+        times = plan.times
+        dt = float(times[1] - times[0])
+        g = np.asarray(self.scenario.gravity, dtype=float)
+        for start, end in self.flight_intervals:
+            if not start - 2.0 * dt - 1e-9 <= t <= end + 1e-9:
+                continue
+            nodes = [i for i, ti in enumerate(times) if start - 1e-9 <= ti < end]
+            if len(nodes) < 2:
+                return None
+            i0 = nodes[0]
+            v0 = (plan.com[i0 + 1] - plan.com[i0]) / dt - g * dt / 2.0
+
+            def arc(tt: float, i0: int = i0, v0: np.ndarray = v0) -> tuple[np.ndarray,
+                                                                             np.ndarray]:
+                tau = tt - float(times[i0])
+                return plan.com[i0] + v0 * tau + g * tau * tau / 2.0, v0 + g * tau
+
+            t_off, t_on = float(times[i0]) - dt, float(times[nodes[-1]]) + dt
+            if t_off - 1e-9 <= t <= t_on + 1e-9:
+                p, v = arc(t)
+                return ComSample(p, v, g.copy())
+            if t < t_off and i0 >= 2:  # the push: from the instant before to the arc
+                j = i0 - 2
+                p0 = plan.com[j]
+                m0 = plan.com_vel[0] if j == 0 else (plan.com[j + 1] - plan.com[j - 1]) / (
+                    2.0 * dt)
+                p1, m1 = arc(t_off)
+                s = float(np.clip((t - float(times[j])) / dt, 0.0, 1.0))
+                h = (2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2,
+                     s**3 - s**2)
+                d = (6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s,
+                     3 * s**2 - 2 * s)
+                e = (12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2)
+                pos = h[0] * p0 + h[1] * dt * m0 + h[2] * p1 + h[3] * dt * m1
+                vel = (d[0] * p0 + d[1] * dt * m0 + d[2] * p1 + d[3] * dt * m1) / dt
+                acc = (e[0] * p0 + e[1] * dt * m0 + e[2] * p1 + e[3] * dt * m1) / dt**2
+                return ComSample(pos, vel, acc)
+            return None
+        return None
+
+    def com_reference(self, t: float) -> ComSample:
+        """The plan's CoM at ``t``, blended from the previous plan after a tick.
+
+        Around a planned flight, the ballistic reference (``ballistic_reference``).
+        """
+        ballistic = self._ballistic_reference(t)
+        if ballistic is not None:
+            return ballistic
+        ref = self.mpc.reference(t)
+        blend = self.options.reference_blend_time
+        if blend <= 0.0 or self._previous_plan is None or t - self._tick_time >= blend:
+            return ref
+        old = sample_plan(self._previous_plan, t)
+        w = smoothstep((t - self._tick_time) / blend)
+        return ComSample(position=(1.0 - w) * old.position + w * ref.position,
+                         velocity=(1.0 - w) * old.velocity + w * ref.velocity,
+                         acceleration=(1.0 - w) * old.acceleration + w * ref.acceleration)
+
+    def flight_ahead(self, t: float, window: float) -> bool:
+        """Whether a planned flight is under way at ``t`` or starts within ``window``."""
+        return any(start - window <= t < end for start, end in self.flight_intervals)
+
+    def _flight_mode(self, t: float) -> str | None:
+        """``"flight"``, ``"landing"`` or ``None`` (see ``landing_deceleration``)."""
+        if self.options.landing_deceleration <= 0.0:
+            return "flight" if self.in_flight(t) else None
+        dt = self.scenario.dt
+        for k, (start, end) in enumerate(self.flight_intervals):
+            if t < start - dt:
+                return None
+            state = self._flight_state.setdefault(k, {"airborne": False, "until": -1.0})
+            if "touchdown" in state:
+                if t < state["until"]:
+                    return "landing"
+                continue  # landed: this flight is over
+            touching = self._touching()
+            if not touching:
+                state.setdefault("left", t)
+                # A contact lost for a few ticks during the push-off is not a take-off.
+                state["airborne"] = t - state["left"] >= MIN_FLIGHT_S
+            elif not state["airborne"]:
+                state.pop("left", None)
+            else:
+                self._touchdown = (t, float(self.com[2]), float(self.com_vel[2]))
+                state["touchdown"] = True
+                state["until"] = float(np.ceil((max(t, end) - 1e-9) / dt) * dt)
+                return "landing"
+            if start <= t < end or (t >= end and state["airborne"]):
+                return "flight"
+            if t < end:
+                return None  # before the take-off
+        return None
+
+    def _landing_height(self, t: float) -> tuple[float, float]:
+        """The landing's CoM height target and vertical velocity at ``t``."""
+        assert self._touchdown is not None
+        t0, z0, v0 = self._touchdown
+        a = self.options.landing_deceleration
+        tau = t - t0
+        if v0 >= 0.0:
+            return z0, 0.0
+        stop = -v0 / a
+        tau = min(tau, stop)
+        return z0 + v0 * tau + a * tau * tau / 2.0, v0 + a * tau
+
     def ik_targets(self, t: float) -> IkTargets:
-        """CoM (reference + DCM correction) and limb targets at time ``t``."""
-        ref = self.reference = self.mpc.reference(t)
+        """CoM (reference + DCM correction) and limb targets at time ``t``.
+
+        In flight (see :meth:`in_flight`, and ``landing_deceleration``) there is no CoM
+        task and no DCM correction; the IK's base is held on the measured one, and each
+        foot is commanded ``flight_com_height`` below the measured CoM (never below its
+        swing trajectory), at the horizontal position of its swing trajectory. In a
+        landing the CoM height target is the landing's deceleration profile.
+        """
+        ref = self.reference = self.com_reference(t)
+        mode = self._flight_mode(t)
+        if mode == "landing":
+            z, vz = self._landing_height(t)
+            ref = replace(ref, position=np.array([ref.position[0], ref.position[1], z]),
+                          velocity=np.array([ref.velocity[0], ref.velocity[1], vz]))
+            self.reference = ref
+        if mode == "flight":
+            limbs = {}
+            for contact in self.scenario.contact_plan.contacts:
+                target = self.limbs.target(contact, t)
+                if target is not None and contact.kind == "rectangle":
+                    position = target.position.copy()
+                    position[2] = max(position[2],
+                                      self.com[2] - self.options.flight_com_height)
+                    target = replace(target, position=position)
+                limbs[self.names.CONTACT_SITE_OF[contact.name]] = target
+            self.com_target = ref.position.copy()
+            return IkTargets(com=self.com_target, limbs=limbs, torso_yaw=0.0,
+                             track_com=False, anchor_full=True)
         g = abs(self.scenario.gravity[2])
         # The support height of the last MPC tick's horizon (sampling the contact plan at
         # every IK tick would cost more than the IK).
@@ -279,6 +518,8 @@ class ClosedLoop:
         xi_ref = ref.position + ref.velocity / omega
         target = ref.position.copy()
         target[:2] -= self.options.k_dcm * (xi - xi_ref)[:2]
+        if self.options.stance_max_height is not None:
+            target[2] = min(target[2], support + self.options.stance_max_height)
         limbs = {}
         for contact in self.scenario.contact_plan.contacts:
             limbs[self.names.CONTACT_SITE_OF[contact.name]] = self.limbs.target(contact, t)
@@ -288,7 +529,13 @@ class ClosedLoop:
     def mpc_tick(self) -> MpcUpdate:
         """Solve the MPC from the measured CoM."""
         start = time.perf_counter()
-        update = self.mpc.update(self.t, self.com, self.com_vel_filtered)
+        self._previous_plan, self._tick_time = self.mpc.plan, self.t
+        position, velocity = self.com.copy(), self.com_vel_filtered.copy()
+        landed = bool(self.flight_intervals) and self.t >= self.flight_intervals[-1][1]
+        if self.options.height_from_plan and self.mpc.plan is not None and not landed:
+            ref = self.mpc.reference(self.t)
+            position[2], velocity[2] = ref.position[2], ref.velocity[2]
+        update = self.mpc.update(self.t, position, velocity)
         self.metrics.mpc_s += time.perf_counter() - start
         self.metrics.mpc_ms.append(update.solve_ms)
         self.last_update = update
@@ -303,8 +550,19 @@ class ClosedLoop:
         except SolverError:
             q = self.qpos_cmd  # keep the previous command
         if np.isfinite(q).all():
+            previous = self.qpos_cmd[self.qadr]
             self.qpos_cmd = q
+            if self.options.velocity_feedforward > 0.0:
+                qd = (q[self.qadr] - previous) / self.options.ik_period
+                w = self.options.ik_period / (self.options.velocity_feedforward_tau
+                                              + self.options.ik_period)
+                self.qd_cmd = (1.0 - w) * self.qd_cmd + w * qd
         self.data.ctrl[:] = self.qpos_cmd[self.qadr]
+        window = self.options.feedforward_window
+        if self.options.velocity_feedforward > 0.0 and (
+                window <= 0.0 or self.flight_ahead(self.t, window)):
+            self.data.ctrl[:] += (self.options.velocity_feedforward * self.damping_time
+                                  * self.qd_cmd)
         elapsed = time.perf_counter() - start
         self.metrics.ik_s += elapsed
         self.metrics.ik_ms.append(elapsed * 1e3)
@@ -352,6 +610,32 @@ class ClosedLoop:
         torso = self.data.xmat[self.model.body(self.names.TORSO_BODY).id].reshape(3, 3)
         yaw = float(np.degrees(np.arctan2(torso[1, 0], torso[0, 0])))
         m.max_torso_yaw_deg = max(m.max_torso_yaw_deg, abs(yaw))
+        self._track_flight()
+
+    def _touching(self) -> bool:
+        """Whether a sole or a hand geom is in contact with the world (MuJoCo contacts)."""
+        for i in range(self.data.ncon):
+            con = self.data.contact[i]
+            if int(con.geom1) in self._limb_geoms or int(con.geom2) in self._limb_geoms:
+                return True
+        return False
+
+    def _track_flight(self) -> None:
+        """Intervals with no sole or hand in contact, sampled at every IK tick.
+
+        An interval runs from the first contact-free sample to the last one (a lower bound
+        of the true flight, to within one IK period); it is closed by the next sample in
+        contact, or by the end of the run.
+        """
+        m = self.metrics
+        if self._touching():
+            if m.flight_start is not None:
+                m.flights.append((m.flight_start, self._last_free))
+                m.flight_start = None
+            return
+        if m.flight_start is None:
+            m.flight_start = self.t
+        self._last_free = self.t
 
     # ------------------------------------------------------------------ run
 
@@ -389,6 +673,9 @@ class ClosedLoop:
             mujoco.mj_step(self.model, self.data)
             self.metrics.physics_s += time.perf_counter() - start
         self.measure()
+        if self.metrics.flight_start is not None:  # still in the air at the end (or a fall)
+            self.metrics.flights.append((self.metrics.flight_start, self._last_free))
+            self.metrics.flight_start = None
         wall = time.perf_counter() - wall_start
         return self.summary(wall)
 
@@ -436,6 +723,8 @@ class ClosedLoop:
             "peak_velocity_ratio": m.peak_velocity_ratio,
             "max_torso_yaw_deg": m.max_torso_yaw_deg,
             "robot_variant": self.variant.name,
+            "longest_flight_s": max((b - a for a, b in m.flights), default=0.0),
+            "flights_s": [[a, b] for a, b in m.flights if b - a >= 0.02],
             "hand_force": {
                 name: {"planned_mean_n": float(np.mean([r[1] for r in rows])),
                        "measured_mean_n": float(np.mean([r[2] for r in rows])),
