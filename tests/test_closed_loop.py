@@ -43,7 +43,6 @@ NOT_YET = {
     ("stairs-hand", "aqp"): "the closed-loop variant falls in the first step up (torso "
                             "tilt at about 1.2 s)",
     ("stairs-hand", "fpp-sca"): "as stairs-hand with aqp",
-    ("jump", "aqp"): "no closed-loop jump variant yet",
 }
 
 RUNS = [("walk", "aqp"), ("walk", "fpp-sca"), ("walk-hand", "aqp"), ("walk-hand", "fpp-sca"),
@@ -69,6 +68,17 @@ def test_walk_aqp_does_not_fall_and_ends_in_place() -> None:
     assert 0.0 < s["com_tracking_rmse_m"] < 0.05
     for key in ("peak_torque_ratio", "peak_velocity_ratio", "max_angular_momentum_rate"):
         assert np.isfinite(s[key]) and s[key] > 0.0
+    assert s["longest_flight_s"] == 0.0  # a walk always has a sole on the ground
+
+
+def test_jump_aqp_flies() -> None:
+    # Issue 5: both feet without contact (MuJoCo contacts) for at least 0.3 s, the jump
+    # variant of the legs. Measured: 0.320 s, from 1.94 s to 2.26 s.
+    s = _run("jump", "aqp")
+    assert s["robot_variant"] == "jump"
+    assert s["longest_flight_s"] >= 0.3
+    start, end = max(s["flights_s"], key=lambda f: f[1] - f[0])
+    assert 1.8 < start < 2.1 and end - start == s["longest_flight_s"]
 
 
 def test_walk_fpp_sca_does_not_fall() -> None:
@@ -91,3 +101,18 @@ def test_walk_hand_hand_bears_load() -> None:
     assert hand["fraction_in_contact"] >= 0.9
     assert hand["measured_mean_n"] > 10.0
     assert 0.0 < hand["measured_over_planned"] < 1.0
+
+
+def test_closed_loop_table_sets_ik_options_and_rejects_unknown_keys() -> None:
+    from dataclasses import replace
+
+    from mcwalk.errors import ScenarioError
+
+    scenario = load_run_scenario("jump")
+    options = loop_options_for(scenario)
+    assert options.ik.velocity_limit_scale == 10.0 and options.ik.com_cost == 10.0
+    assert options.landing_deceleration == 15.0
+    with pytest.raises(ScenarioError, match="closed_loop.ik.no_such_weight"):
+        loop_options_for(replace(scenario, closed_loop={"ik": {"no_such_weight": 1.0}}))
+    with pytest.raises(ScenarioError, match="closed_loop.no_such_setting"):
+        loop_options_for(replace(scenario, closed_loop={"no_such_setting": 1.0}))
