@@ -109,12 +109,7 @@ class XStep:
         acc_l = (-a + shift).ravel()
         acc_u = (a + shift).ravel()
         vel = 0.0 if horizon.terminal_velocity_zero else _INF
-        top = horizon.support_top()
-        has = np.isfinite(top)
-        h_lo = horizon.min_height_above_support
-        h_hi = horizon.max_height_above_support
-        z_l = np.where(has & (h_lo is not None), top + (h_lo or 0.0), -_INF)
-        z_u = np.where(has & (h_hi is not None), top + (h_hi or 0.0), _INF)
+        z_l, z_u = horizon.height_bounds()  # -inf / inf where no bound applies
         self._l = np.concatenate([x0, xf, np.full(3, -vel), acc_l, z_l])
         self._u = np.concatenate([x0, xf, np.full(3, vel), acc_u, z_u])
         self._bounds_changed = True  # sent to OSQP with the next x-step only

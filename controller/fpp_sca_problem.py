@@ -209,18 +209,16 @@ def build_static_rows(horizon: Horizon, weights: ProblemWeights,
     add(n_acc + np.arange(n_acc), acc_cols, -np.ones(n_acc))  # -a <= a_max
     rhs.append(np.full(2 * n_acc, horizon.a_max))
     row = 2 * n_acc
-    top = horizon.support_top()
+    z_lo, z_hi = horizon.height_bounds()
     for i in range(1, k_steps + 1):
-        if np.isnan(top[i]):
-            continue
         z_col = state_column(i, 2)
-        if horizon.max_height_above_support is not None:  # z_i - top_i <= h_max
+        if np.isfinite(z_hi[i]):  # z_i <= top_i + h_max (and <= bottom_i + h_max_low)
             add([row], [z_col], [1.0])
-            rhs.append(np.array([top[i] + horizon.max_height_above_support]))
+            rhs.append(np.array([z_hi[i]]))
             row += 1
-        if horizon.min_height_above_support is not None:  # top_i + h_min - z_i <= 0
+        if np.isfinite(z_lo[i]):  # top_i + h_min - z_i <= 0
             add([row], [z_col], [-1.0])
-            rhs.append(np.array([-(top[i] + horizon.min_height_above_support)]))
+            rhs.append(np.array([-z_lo[i]]))
             row += 1
 
     if clearance is not None:

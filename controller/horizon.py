@@ -36,6 +36,7 @@ class Horizon:
         com_reference: Reference CoM trajectory ``x_r``, in [m], shape (K+1, 3).
         max_height_above_support: Upper bound on ``z - max(active contact z)``, [m].
         min_height_above_support: Lower bound on the same quantity, in [m].
+        max_height_above_lowest_support: Upper bound on ``z - min(active contact z)``, [m].
     """
 
     times: FloatArray
@@ -52,6 +53,7 @@ class Horizon:
     com_reference: FloatArray
     max_height_above_support: float | None = None
     min_height_above_support: float | None = None
+    max_height_above_lowest_support: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("com_position", "com_velocity", "com_acceleration", "com_final"):
@@ -78,6 +80,34 @@ class Horizon:
         z = np.where(c.active & is_sole[None, :], c.points[:, :, 2], -np.inf)
         top = z.max(axis=1)
         return np.where(np.isfinite(top), top, np.nan)
+
+    def support_bottom(self) -> FloatArray:
+        """Per instant, the height of the lowest active sole point, in [m] (nan: none)."""
+        c = self.contacts
+        is_sole = np.array([c.kinds[i] == "rectangle" for i in c.contact_of_point])
+        z = np.where(c.active & is_sole[None, :], c.points[:, :, 2], np.inf)
+        bottom = z.min(axis=1)
+        return np.where(np.isfinite(bottom), bottom, np.nan)
+
+    def height_bounds(self) -> tuple[FloatArray, FloatArray]:
+        """Per instant, the bounds on the CoM height from the reach bounds, in [m].
+
+        ``-inf``/``inf`` where no bound applies (no active foot, or no bound set), and at
+        ``t_0``: ``x_0`` is the measured state, fixed, and a measurement just outside the
+        bounds would make the whole horizon infeasible.
+        """
+        top, bottom = self.support_top(), self.support_bottom()
+        has = np.isfinite(top)
+        has[0] = False
+        lo = np.full(top.shape, -np.inf)
+        hi = np.full(top.shape, np.inf)
+        if self.min_height_above_support is not None:
+            lo[has] = top[has] + self.min_height_above_support
+        if self.max_height_above_support is not None:
+            hi[has] = top[has] + self.max_height_above_support
+        if self.max_height_above_lowest_support is not None:
+            hi[has] = np.minimum(hi[has], bottom[has] + self.max_height_above_lowest_support)
+        return lo, hi
 
 
 def sub_horizon(
@@ -134,6 +164,7 @@ def sub_horizon(
         com_reference=scenario.com_reference(times, contacts.support_height),
         max_height_above_support=scenario.max_height_above_support,
         min_height_above_support=scenario.min_height_above_support,
+        max_height_above_lowest_support=scenario.max_height_above_lowest_support,
     )
 
 

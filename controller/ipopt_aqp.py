@@ -80,15 +80,12 @@ class IpoptAqpBaseline:
             cons.append(ca.reshape(x[k, :] - x[k - 1, :], 3, 1))
             lbg.append(np.zeros(3))
             ubg.append(np.zeros(3))
-        top = h.support_top()
-        has = np.flatnonzero(np.isfinite(top))
-        if has.size and (h.max_height_above_support is not None
-                         or h.min_height_above_support is not None):
+        z_lo, z_hi = h.height_bounds()
+        has = np.flatnonzero(np.isfinite(z_lo) | np.isfinite(z_hi))
+        if has.size:
             cons.append(ca.vertcat(*[x[int(i), 2] for i in has]))
-            lo = h.min_height_above_support
-            hi = h.max_height_above_support
-            lbg.append(top[has] + lo if lo is not None else np.full(has.size, -np.inf))
-            ubg.append(top[has] + hi if hi is not None else np.full(has.size, np.inf))
+            lbg.append(z_lo[has])
+            ubg.append(z_hi[has])
         # CasADi reshapes column-major: x and acc are stacked coordinate by coordinate.
         self._lbg = np.concatenate([np.asarray(b, dtype=float) for b in lbg])
         self._ubg = np.concatenate([np.asarray(b, dtype=float) for b in ubg])

@@ -22,6 +22,7 @@ from mcwalk.controller.contact_plan import (
     Phase,
     rotation_from_normal,
 )
+from mcwalk.errors import InputError
 
 
 def smoothstep(s: float) -> float:
@@ -72,6 +73,10 @@ class LimbMotionOptions:
         press_depth: How far into the surface the hand is commanded, in [m].
         standoff: Distance off the surface of the hand's approach point, in [m].
         approach_time: Time to approach before a hand phase and to back off after, [s].
+        rise_end: Fraction of a swing at which the foot reaches its peak height.
+        xy_start: Fraction of a swing at which the horizontal motion starts.
+        xy_end: Fraction of a swing at which the horizontal motion ends.
+        descent_start: Fraction of a swing at which the foot starts descending.
     """
 
     lift_height: float = 0.05
@@ -79,6 +84,19 @@ class LimbMotionOptions:
     press_depth: float = 0.02
     standoff: float = 0.05
     approach_time: float = 0.4
+    rise_end: float = 0.3
+    xy_start: float = 0.1
+    xy_end: float = 0.7
+    descent_start: float = 0.7
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.rise_end <= self.descent_start < 1.0
+                and 0.0 <= self.xy_start < self.xy_end <= 1.0):
+            raise InputError(
+                "limb motion: need 0 < rise_end <= descent_start < 1 and "
+                f"0 <= xy_start < xy_end <= 1, got rise_end={self.rise_end}, "
+                f"descent_start={self.descent_start}, xy_start={self.xy_start}, "
+                f"xy_end={self.xy_end}")
 
 
 class LimbMotion:
@@ -115,19 +133,24 @@ class LimbMotion:
                           False, swing_phase=float(np.clip(s, 0.0, 1.0)))
 
     def _swing_position(self, a: Phase, b: Phase, s: float) -> FloatArray:
-        """Up in the first 30 % of the swing, across from 10 % to 70 %, down in the last 30 %.
+        """Up until ``rise_end``, across from ``xy_start`` to ``xy_end``, then down.
 
+        The descent starts at ``descent_start``; by default the foot rises in the first
+        30 % of the swing, moves across from 10 % to 70 %, descends in the last 30 %.
         The horizontal motion ends before the descent, so that a foot that meets the
         ground early is already above its placement.
         """
-        peak = max(a.position[2], b.position[2]) + self.options.lift_height
-        if s < 0.3:
-            z = a.position[2] + (peak - a.position[2]) * smoothstep(s / 0.3)
-        elif s > 0.7:
-            z = peak + (b.position[2] - peak) * smoothstep((s - 0.7) / 0.3)
+        o = self.options
+        peak = max(a.position[2], b.position[2]) + o.lift_height
+        if s < o.rise_end:
+            z = a.position[2] + (peak - a.position[2]) * smoothstep(s / o.rise_end)
+        elif s > o.descent_start:
+            z = peak + (b.position[2] - peak) * smoothstep(
+                (s - o.descent_start) / (1.0 - o.descent_start))
         else:
             z = peak
-        xy = a.position[:2] + (b.position[:2] - a.position[:2]) * smoothstep((s - 0.1) / 0.6)
+        xy = a.position[:2] + (b.position[:2] - a.position[:2]) * smoothstep(
+            (s - o.xy_start) / (o.xy_end - o.xy_start))
         return np.array([xy[0], xy[1], z])
 
     @staticmethod

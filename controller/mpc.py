@@ -55,6 +55,11 @@ class MpcOptions:
             planner's own initial guess: AQP's straight line, FPP-SCA's zero jerk).
         reject_unbalanced: Count a plan the planner reports unbalanced as a failure and
             keep the previous one (else use it, and count it in ``unbalanced``).
+        free_intermediate_end_velocity: Leave the velocity free at the end of a horizon
+            that ends before the scenario's end (else such a horizon takes the scenario's
+            ``terminal_velocity_zero``). The guide's state there is a point of a moving
+            trajectory; a zero velocity also forces ``z_{K-1} = z_K``, which is infeasible
+            when the height bounds change at ``t_K`` (a foot leaving a step's tread).
     """
 
     horizon_steps: int = 16
@@ -63,6 +68,7 @@ class MpcOptions:
     budget_ms: float = 100.0
     tick_ms: float = 100.0
     forced_failures: frozenset[int] = field(default_factory=frozenset)
+    free_intermediate_end_velocity: bool = False
 
     def __post_init__(self) -> None:
         if self.horizon_steps < 2:
@@ -150,8 +156,10 @@ class RecedingHorizonMpc:
         k = self.options.horizon_steps
         remaining = int(round((sc.duration - t) / sc.dt))
         if remaining >= k:
+            free = False if self.options.free_intermediate_end_velocity else None
             return sub_horizon(sc, t, k, position, velocity,
-                               self.terminal_target(t + k * sc.dt), acceleration, self.mass)
+                               self.terminal_target(t + k * sc.dt), acceleration, self.mass,
+                               terminal_velocity_zero=free)
         if remaining >= 2:
             return sub_horizon(sc, t, remaining, position, velocity, sc.com_final_position,
                                acceleration, self.mass)

@@ -76,6 +76,10 @@ class Scenario:
             at most this high above the highest active sole point, in [m]
             (``None``: no bound).
         min_height_above_support: Lower counterpart of the bound above, in [m].
+        max_height_above_lowest_support: Addition to (8): while any foot is active, the
+            CoM stays at most this high above the *lowest* active sole point, in [m]
+            (``None``: no bound). On flat ground it is the bound above; across a step it
+            is the reach of the trailing leg, which the bound above does not limit.
         contact_plan: The contacts and their phases.
         terrain: Static boxes of the world besides the floor.
         planner_options: Per planner (``aqp``, ``fpp_sca``), option overrides.
@@ -102,6 +106,7 @@ class Scenario:
     terrain: tuple[TerrainBox, ...] = ()
     planner_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     closed_loop: Mapping[str, Any] = field(default_factory=dict)
+    max_height_above_lowest_support: float | None = None
 
     @property
     def num_steps(self) -> int:
@@ -288,6 +293,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "") -> Scenario:
     min_h = com.optional_number("min_height_above_support", non_negative=True)
     if max_h is not None and min_h is not None and min_h >= max_h:
         raise com.fail("min_height_above_support", "must be below max_height_above_support")
+    max_low = com.optional_number("max_height_above_lowest_support", positive=True)
     contacts = tuple(_parse_contact(c, duration) for c in r.tables("contacts"))
     if not contacts:
         raise r.fail("contacts", "a scenario needs at least one contact")
@@ -330,6 +336,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "") -> Scenario:
         terrain=terrain,
         planner_options={str(k): dict(v) for k, v in options.items()},
         closed_loop=dict(closed_loop),
+        max_height_above_lowest_support=max_low,
     )
 
 

@@ -12,7 +12,7 @@ MPC tick. The MPC stays the source of the plan; the correction only acts on its 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -49,6 +49,9 @@ class LoopOptions:
         mpc_budget_ms: An MPC update slower than this is discarded, in [ms]. Far above the
             100 ms tick by default, so that a run does not depend on the machine's load;
             updates slower than the tick are reported as ``mpc_overruns``.
+        free_intermediate_end_velocity: See
+            :class:`~mcwalk.controller.mpc.MpcOptions` (off: the scenario's terminal
+            velocity condition ends every horizon).
     """
 
     ik_period: float = 0.004
@@ -62,11 +65,34 @@ class LoopOptions:
     reject_unbalanced: bool = True
     velocity_filter_tau: float = 0.05
     mpc_budget_ms: float = 2000.0
+    free_intermediate_end_velocity: bool = False
     disturbance: Disturbance | None = None
 
 
 _SCENARIO_OPTIONS = ("ik_period", "horizon_steps", "settle_time", "k_dcm", "warm_start",
-                     "reject_unbalanced", "velocity_filter_tau", "mpc_budget_ms")
+                     "reject_unbalanced", "velocity_filter_tau", "mpc_budget_ms",
+                     "free_intermediate_end_velocity")
+
+
+#: Sub-tables of ``[closed_loop]`` and the settings class each one fills.
+_SCENARIO_TABLES: dict[str, type] = {"limbs": LimbMotionOptions, "ik": IkOptions}
+
+
+def _options_table(scenario: Scenario, key: str, table: Any) -> Any:
+    """``[closed_loop.KEY]`` as its settings class (unknown keys are an error)."""
+    import dataclasses
+
+    from mcwalk.errors import ScenarioError
+
+    cls = _SCENARIO_TABLES[key]
+    if not isinstance(table, Mapping):
+        raise ScenarioError(f"closed_loop.{key}", "expected a table", scenario.source)
+    known = [f.name for f in dataclasses.fields(cls)]
+    for name in table:
+        if name not in known:
+            raise ScenarioError(f"closed_loop.{key}.{name}", f"unknown setting; expected one "
+                                f"of {', '.join(known)}", scenario.source)
+    return cls(**dict(table))
 
 
 def loop_options_for(scenario: Scenario, **overrides: Any) -> LoopOptions:
@@ -79,9 +105,13 @@ def loop_options_for(scenario: Scenario, **overrides: Any) -> LoopOptions:
 
     values: dict[str, Any] = {}
     for key, value in scenario.closed_loop.items():
+        if key in _SCENARIO_TABLES:
+            values[key] = _options_table(scenario, key, value)
+            continue
         if key not in _SCENARIO_OPTIONS:
             raise ScenarioError(f"closed_loop.{key}", "unknown closed-loop setting; expected "
-                                f"one of {', '.join(_SCENARIO_OPTIONS)}", scenario.source)
+                                f"one of {', '.join(_SCENARIO_OPTIONS + tuple(_SCENARIO_TABLES))}",
+                                scenario.source)
         values[key] = value
     values.update(overrides)
     return LoopOptions(**values)
@@ -185,7 +215,8 @@ class ClosedLoop:
             MpcOptions(horizon_steps=o.horizon_steps, budget_ms=o.mpc_budget_ms,
                        tick_ms=scenario.dt * 1e3,
                        forced_failures=o.forced_mpc_failures, warm_start=o.warm_start,
-                       reject_unbalanced=o.reject_unbalanced))
+                       reject_unbalanced=o.reject_unbalanced,
+                       free_intermediate_end_velocity=o.free_intermediate_end_velocity))
         self.fall = FallDetector(self.model, names.PELVIS_BODY, names.TORSO_BODY,
                                  names.FOOT_GEOMS + names.HAND_GEOMS,
                                  float(self.model.key(names.HALF_SITTING).qpos[2]),
