@@ -46,6 +46,12 @@ def hand_rotation(normal: FloatArray) -> FloatArray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
+def _pitch(angle: float) -> FloatArray:
+    """Rotation by ``angle`` about the local y axis (positive: the x axis, toe, down)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
 @dataclass(frozen=True)
 class LimbTarget:
     """Where a limb's contact frame should be.
@@ -77,6 +83,12 @@ class LimbMotionOptions:
         xy_start: Fraction of a swing at which the horizontal motion starts.
         xy_end: Fraction of a swing at which the horizontal motion ends.
         descent_start: Fraction of a swing at which the foot starts descending.
+        swing_pitch: Toe-down pitch of a swinging foot, in [rad] (0: the sole stays parallel
+            to its placements). Reached at ``rise_end``, then back to flat when the foot is
+            halfway across (the middle of ``xy_start .. xy_end``). With a flat sole the
+            ankle's dorsiflexion limit (0.52 rad) lets a foot rise only about 5 cm under
+            the hip (pelvis at ``half_sitting``); heel up by 0.3 rad, 14 cm; further
+            forward the flat foot reaches higher again (10 cm ahead: 14 cm up).
     """
 
     lift_height: float = 0.05
@@ -88,6 +100,7 @@ class LimbMotionOptions:
     xy_start: float = 0.1
     xy_end: float = 0.7
     descent_start: float = 0.7
+    swing_pitch: float = 0.0
 
     def __post_init__(self) -> None:
         if not (0.0 < self.rise_end <= self.descent_start < 1.0
@@ -129,8 +142,19 @@ class LimbMotion:
             return LimbTarget(phase.position.copy(), phase.rotation, False)
         a, b = before[-1], after[0]
         s = (t - a.end) / max(b.start - a.end, 1e-9)
-        return LimbTarget(self._swing_position(a, b, s), self._swing_rotation(a, b, s),
+        rotation = self._swing_rotation(a, b, s)
+        if self.options.swing_pitch != 0.0:
+            rotation = rotation @ _pitch(self.options.swing_pitch * self._pitch_weight(s))
+        return LimbTarget(self._swing_position(a, b, s), rotation,
                           False, swing_phase=float(np.clip(s, 0.0, 1.0)))
+
+    def _pitch_weight(self, s: float) -> float:
+        """0 -> 1 over the rise, back to 0 from ``rise_end`` to halfway across."""
+        o = self.options
+        flat = max(0.5 * (o.xy_start + o.xy_end), o.rise_end + 1e-6)
+        up = smoothstep(s / o.rise_end)
+        down = smoothstep((s - o.rise_end) / (flat - o.rise_end))
+        return up * (1.0 - down)
 
     def _swing_position(self, a: Phase, b: Phase, s: float) -> FloatArray:
         """Up until ``rise_end``, across from ``xy_start`` to ``xy_end``, then down.

@@ -31,6 +31,11 @@ class IkOptions:
         com_cost: CoM task cost, in [cost]/[m].
         foot_position_cost: Foot task position cost, in [cost]/[m].
         foot_orientation_cost: Foot task orientation cost, in [cost]/[rad].
+        swing_foot_position_cost: Position cost of a foot not in contact (swinging), in
+            [cost]/[m] (``None``: ``foot_position_cost``). Below ``com_cost`` the IK
+            lifts a swing foot with the swing leg only: at the feet's cost, when the swing
+            leg's joints reach their velocity limits, it lifts the foot by raising the
+            whole body (it extends the stance knee and the CoM leaves its target).
         hand_position_cost: Hand task position cost, in [cost]/[m].
         hand_orientation_cost: Cost on the direction of the forearm (rotations about the
             hand's own x axis are free), in [cost]/[rad].
@@ -56,6 +61,7 @@ class IkOptions:
     com_cost: float = 10.0
     foot_position_cost: float = 30.0
     foot_orientation_cost: float = 10.0
+    swing_foot_position_cost: float | None = None
     hand_position_cost: float = 30.0
     hand_orientation_cost: float = 0.0
     torso_orientation_cost: float = 2.0
@@ -137,7 +143,7 @@ class WholeBodyIk:
             if name in leg_joints:
                 cost[model.jnt_dofadr[j]] = o.posture_cost
         self.posture_task = mink.PostureTask(model, cost=cost)
-        self._limb_kind: dict[str, bool] = {}
+        self._limb_kind: dict[str, tuple[bool, bool]] = {}
         self.posture_task.set_target(np.array(posture, dtype=float))
         self.limits: list[mink.Limit] = [mink.ConfigurationLimit(model)]
         if velocity_limits and o.velocity_limit_scale is not None:
@@ -170,10 +176,13 @@ class WholeBodyIk:
             if target is None:
                 continue
             is_foot = "sole" in name
-            if self._limb_kind.get(name) != is_foot:  # set costs only when they change
-                self._limb_kind[name] = is_foot
+            swinging = is_foot and not target.in_contact and o.swing_foot_position_cost is not None
+            kind = (is_foot, swinging)
+            if self._limb_kind.get(name) != kind:  # set costs only when they change
+                self._limb_kind[name] = kind
                 if is_foot:
-                    task.set_position_cost(o.foot_position_cost)
+                    task.set_position_cost(o.swing_foot_position_cost if swinging
+                                           else o.foot_position_cost)
                     task.set_orientation_cost(o.foot_orientation_cost)
                 else:
                     task.set_position_cost(o.hand_position_cost)
