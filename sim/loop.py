@@ -19,7 +19,7 @@ from typing import Any, Protocol
 import mujoco
 import numpy as np
 
-from mcwalk.controller.limb_motion import LimbMotion, LimbMotionOptions
+from mcwalk.controller.limb_motion import LimbMotion, LimbMotionOptions, LimbTarget
 from mcwalk.controller.mpc import MpcOptions, MpcUpdate, RecedingHorizonMpc
 from mcwalk.controller.planner import make_planner
 from mcwalk.controller.scenario import Scenario
@@ -52,6 +52,12 @@ class LoopOptions:
         free_intermediate_end_velocity: See
             :class:`~mcwalk.controller.mpc.MpcOptions` (off: the scenario's terminal
             velocity condition ends every horizon).
+        hand_max_speed: Speed limit of a hand's target, in [m/s] (0: none). A hand gets a
+            target only from ``approach_time`` before its phase, at the standoff point,
+            which may be 0.5 m from where the posture task held it: without a limit the
+            IK swings the arm there within a few ticks, and the reaction tilts the torso.
+            With one the target starts at the hand's measured position and moves towards
+            the planned one at most this fast.
     """
 
     ik_period: float = 0.004
@@ -66,12 +72,13 @@ class LoopOptions:
     velocity_filter_tau: float = 0.05
     mpc_budget_ms: float = 2000.0
     free_intermediate_end_velocity: bool = False
+    hand_max_speed: float = 0.0
     disturbance: Disturbance | None = None
 
 
 _SCENARIO_OPTIONS = ("ik_period", "horizon_steps", "settle_time", "k_dcm", "warm_start",
                      "reject_unbalanced", "velocity_filter_tau", "mpc_budget_ms",
-                     "free_intermediate_end_velocity")
+                     "free_intermediate_end_velocity", "hand_max_speed")
 
 
 #: Sub-tables of ``[closed_loop]`` and the settings class each one fills.
@@ -242,6 +249,7 @@ class ClosedLoop:
         self.reference: ComSample | None = None
         self._forces: dict[str, np.ndarray] | None = None
         self._forces_time = -1.0
+        self._hand_cmd: dict[str, np.ndarray] = {}
 
     # ------------------------------------------------------------------ measurements
 
@@ -312,9 +320,31 @@ class ClosedLoop:
         target[:2] -= self.options.k_dcm * (xi - xi_ref)[:2]
         limbs = {}
         for contact in self.scenario.contact_plan.contacts:
-            limbs[self.names.CONTACT_SITE_OF[contact.name]] = self.limbs.target(contact, t)
+            site = self.names.CONTACT_SITE_OF[contact.name]
+            limb = self.limbs.target(contact, t)
+            if contact.kind == "point" and self.options.hand_max_speed > 0.0:
+                limb = self._rate_limited(site, limb)
+            limbs[site] = limb
         self.com_target = target
         return IkTargets(com=target, limbs=limbs, torso_yaw=0.0)
+
+    def _rate_limited(self, site: str, limb: LimbTarget | None) -> LimbTarget | None:
+        """``limb`` moved from the previous target at most ``hand_max_speed``.
+
+        A new target (after none) starts at the site's measured position.
+        """
+        if limb is None:
+            self._hand_cmd.pop(site, None)
+            return None
+        previous = self._hand_cmd.get(site)
+        if previous is None:
+            previous = self.data.site_xpos[self.model.site(site).id].copy()
+        step = limb.position - previous
+        reach = self.options.hand_max_speed * self.options.ik_period
+        norm = float(np.linalg.norm(step))
+        position = limb.position.copy() if norm <= reach else previous + step * (reach / norm)
+        self._hand_cmd[site] = position
+        return LimbTarget(position, limb.rotation, limb.in_contact, limb.swing_phase)
 
     def mpc_tick(self) -> MpcUpdate:
         """Solve the MPC from the measured CoM."""
