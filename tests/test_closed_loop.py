@@ -40,9 +40,12 @@ NOT_YET = {
     ("walk-hand", "aqp"): "stands, the hand bears 20-40 N on the wall, but the CoM and a "
                           "foot end 10 cm off their targets, torso yaw 13 deg",
     ("walk-hand", "fpp-sca"): "stands, but a foot ends 20 cm off and the torso yaws 21 deg",
-    ("stairs-hand", "aqp"): "the closed-loop variant falls in the first step up (torso "
-                            "tilt at about 1.2 s)",
-    ("stairs-hand", "fpp-sca"): "as stairs-hand with aqp",
+    ("stairs-hand", "aqp"): "climbs step 1 (left foot within 2 cm), then tips backwards "
+                            "once the rear foot leaves: torso tilt 45.5 deg at 2.44 s, "
+                            "hand 0.5 N (the CoM stops 7-10 cm behind the raised foot "
+                            "in the double support; see closed_loop/stairs-hand.toml)",
+    ("stairs-hand", "fpp-sca"): "as with aqp: the head touches the ground at 2.64 s, the "
+                                "hand bears 6.7 N over 8 % of its interval",
     ("jump", "aqp"): "no closed-loop jump variant yet",
 }
 

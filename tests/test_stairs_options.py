@@ -1,0 +1,125 @@
+"""The settings added for the closed-loop stairs: all off by default, each doing one thing."""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import pytest
+
+from mcwalk.controller.horizon import sub_horizon
+from mcwalk.controller.limb_motion import LimbMotion, LimbMotionOptions
+from mcwalk.controller.mpc import MpcOptions, RecedingHorizonMpc
+from mcwalk.controller.planner import make_planner
+from mcwalk.controller.scenario import closed_loop_scenarios, load_run_scenario, parse_scenario
+from mcwalk.errors import InputError, ScenarioError
+from mcwalk.sim.loop import LoopOptions, loop_options_for
+
+
+def _stairs_data() -> dict[str, Any]:
+    return tomllib.loads(closed_loop_scenarios()["stairs-hand"].read_text())
+
+
+def _left_foot_swing(options: LimbMotionOptions) -> tuple[LimbMotion, Any]:
+    scenario = load_run_scenario("stairs-hand")
+    contact = scenario.contact_plan.contacts[0]  # left foot: floor -> step 1 over 0.6..1.2 s
+    return LimbMotion(scenario.contact_plan, options), contact
+
+
+def test_default_swing_profile_is_the_previous_one() -> None:
+    # Up in the first 30 %, across from 10 % to 70 %, down in the last 30 %.
+    motion, foot = _left_foot_swing(LimbMotionOptions())
+    a, b = foot.phases[0].position, foot.phases[1].position
+    peak = max(a[2], b[2]) + 0.05
+    at = {s: motion.target(foot, 0.6 + 0.6 * s) for s in (0.1, 0.3, 0.5, 0.7)}
+    np.testing.assert_allclose(at[0.1].position[:2], a[:2], atol=1e-12)
+    assert at[0.3].position[2] == pytest.approx(peak)
+    assert at[0.7].position[2] == pytest.approx(peak)
+    np.testing.assert_allclose(at[0.7].position[:2], b[:2], atol=1e-12)
+    for target in at.values():  # no pitch by default
+        np.testing.assert_allclose(target.rotation, np.eye(3), atol=1e-12)
+
+
+def test_swing_pitch_lifts_the_heel_and_lands_flat() -> None:
+    options = LimbMotionOptions(swing_pitch=0.4, rise_end=0.35, xy_start=0.2, xy_end=0.8,
+                                descent_start=0.8)
+    motion, foot = _left_foot_swing(options)
+
+    def pitch(s: float) -> float:
+        r = motion.target(foot, 0.6 + 0.6 * s).rotation
+        return float(np.arctan2(-r[2, 0], r[0, 0]))  # positive: the toe (x axis) down
+
+    assert pitch(0.0) == pytest.approx(0.0, abs=1e-12)
+    assert pitch(0.35) == pytest.approx(0.4)
+    assert pitch(0.5) == pytest.approx(0.0, abs=1e-12)  # flat halfway across
+    assert pitch(0.9) == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("bad", [{"rise_end": 0.0}, {"rise_end": 0.8, "descent_start": 0.7},
+                                 {"xy_start": 0.7, "xy_end": 0.7}, {"descent_start": 1.0}])
+def test_swing_fractions_are_checked(bad: dict[str, float]) -> None:
+    with pytest.raises(InputError):
+        LimbMotionOptions(**bad)
+
+
+def test_reach_bound_above_the_lowest_foot_applies_across_a_step() -> None:
+    scenario = load_run_scenario("stairs-hand")
+    h = sub_horizon(scenario, 1.2, 8, np.array([0.1, 0.0, 0.68]), np.zeros(3),
+                    np.array([0.2, 0.0, 0.7]), mass=40.0)
+    lo, hi = h.height_bounds()
+    # t_0 (the measured state) is never bounded.
+    assert (lo[0], hi[0]) == (-np.inf, np.inf)
+    # Double support, left foot on step 1 (0.15 m), right on the floor: at most 0.69 above
+    # the floor foot, at least 0.50 above the step foot.
+    ds = (h.times > 1.2 + 1e-9) & (h.times < 1.9 - 1e-9)
+    np.testing.assert_allclose(hi[ds], 0.69)
+    np.testing.assert_allclose(lo[ds], 0.65)
+    # Without the new bound the upper bound is 0.70 above the highest foot.
+    lo2, hi2 = replace(h, max_height_above_lowest_support=None).height_bounds()
+    np.testing.assert_allclose(hi2[ds], 0.85)
+    np.testing.assert_allclose(lo2, lo)
+
+
+def test_the_new_com_bound_must_be_positive() -> None:
+    data = _stairs_data()
+    data["com"]["max_height_above_lowest_support"] = -0.1
+    with pytest.raises(ScenarioError):
+        parse_scenario(data, "test")
+
+
+def test_closed_loop_sub_tables() -> None:
+    scenario = load_run_scenario("stairs-hand")
+    o = loop_options_for(scenario)
+    assert o.limbs.swing_pitch == pytest.approx(0.4)
+    assert o.ik.swing_foot_position_cost == pytest.approx(10.0)
+    assert o.free_intermediate_end_velocity and o.hand_max_speed == pytest.approx(0.6)
+    walk = loop_options_for(load_run_scenario("walk"))  # the walk keeps every default
+    defaults = LoopOptions()
+    assert (walk.limbs, walk.ik) == (defaults.limbs, defaults.ik)
+    assert not walk.free_intermediate_end_velocity and walk.hand_max_speed == 0.0
+
+
+@pytest.mark.parametrize("table,key", [("limbs", "lift"), ("ik", "com_gains")])
+def test_unknown_sub_table_keys_are_refused(table: str, key: str) -> None:
+    data = _stairs_data()
+    data["closed_loop"][table][key] = 1.0
+    with pytest.raises(ScenarioError) as info:
+        loop_options_for(parse_scenario(data, "test"))
+    assert f"closed_loop.{table}.{key}" in str(info.value)
+
+
+def test_free_intermediate_end_velocity_only_frees_intermediate_horizons() -> None:
+    scenario = load_run_scenario("stairs-hand")
+    assert scenario.terminal_velocity_zero
+
+    def mpc(free: bool) -> RecedingHorizonMpc:
+        return RecedingHorizonMpc(scenario, make_planner("aqp", {}), 40.0,
+                                  MpcOptions(free_intermediate_end_velocity=free))
+
+    x, v = scenario.com_initial_position, np.zeros(3)
+    assert mpc(False).horizon_at(0.0, x, v, None).terminal_velocity_zero
+    assert not mpc(True).horizon_at(0.0, x, v, None).terminal_velocity_zero
+    # The horizon that reaches the scenario's end keeps x(T) at rest.
+    assert mpc(True).horizon_at(scenario.duration - 0.5, x, v, None).terminal_velocity_zero
