@@ -67,6 +67,11 @@ class MpcOptions:
             the rectangle contacts (0: off).
         near_sole_size: ``(length, width)`` of the feet over those steps, in [m] (at most
             the real soles').
+        free_intermediate_end_velocity: Leave the velocity free at the end of a horizon
+            that ends before the scenario's end (else such a horizon takes the scenario's
+            ``terminal_velocity_zero``). The guide's state there is a point of a moving
+            trajectory; a zero velocity also forces ``z_{K-1} = z_K``, which is infeasible
+            when the height bounds change at ``t_K`` (a foot leaving a step's tread).
     """
 
     horizon_steps: int = 16
@@ -77,6 +82,7 @@ class MpcOptions:
     forced_failures: frozenset[int] = field(default_factory=frozenset)
     near_steps: int = 0
     near_sole_size: tuple[float, float] | None = None
+    free_intermediate_end_velocity: bool = False
 
     def __post_init__(self) -> None:
         if self.horizon_steps < 2:
@@ -177,8 +183,10 @@ class RecedingHorizonMpc:
         k = self.options.horizon_steps
         remaining = int(round((sc.duration - t) / sc.dt))
         if remaining >= k:
+            free = False if self.options.free_intermediate_end_velocity else None
             horizon = sub_horizon(sc, t, k, position, velocity,
-                                  self.terminal_target(t + k * sc.dt), acceleration, self.mass)
+                                  self.terminal_target(t + k * sc.dt), acceleration, self.mass,
+                                  terminal_velocity_zero=free)
         elif remaining >= 2:
             horizon = sub_horizon(sc, t, remaining, position, velocity, sc.com_final_position,
                                   acceleration, self.mass)

@@ -105,6 +105,15 @@ class LoopOptions:
         foot_yaw_latch_force: A foot the plan has in contact, once its measured normal
             force exceeds this [N], is held at the yaw it landed with (``None``: always
             at the planned yaw); see :meth:`ClosedLoop.ik_targets`.
+        free_intermediate_end_velocity: See
+            :class:`~mcwalk.controller.mpc.MpcOptions` (off: the scenario's terminal
+            velocity condition ends every horizon).
+        hand_max_speed: Speed limit of a hand's target, in [m/s] (0: none). A hand gets a
+            target only from ``approach_time`` before its phase, at the standoff point,
+            which may be 0.5 m from where the posture task held it: without a limit the
+            IK swings the arm there within a few ticks, and the reaction tilts the torso.
+            With one the target starts at the hand's measured position and moves towards
+            the planned one at most this fast.
     """
 
     ik_period: float = 0.004
@@ -127,6 +136,8 @@ class LoopOptions:
     ballistic_reference: bool = True
     stance_max_height: float | None = None
     landing_deceleration: float = 0.0
+    free_intermediate_end_velocity: bool = False
+    hand_max_speed: float = 0.0
     disturbance: Disturbance | None = None
     near_steps: int = 0
     near_sole_size: tuple[float, float] | None = None
@@ -145,10 +156,11 @@ SCENARIO_LOOP_SETTINGS = ("ik_period", "horizon_steps", "settle_time", "k_dcm",
                           "foot_yaw_latch_force", "flight_com_height", "height_from_plan",
                           "velocity_feedforward", "velocity_feedforward_tau",
                           "feedforward_window", "reference_blend_time",
-                          "ballistic_reference", "stance_max_height", "landing_deceleration")
+                          "ballistic_reference", "stance_max_height", "landing_deceleration",
+                          "free_intermediate_end_velocity", "hand_max_speed")
 _PLANNER_TABLES = ("aqp", "fpp_sca")
-#: Sub-tables of ``[closed_loop]`` that set the fields of a settings dataclass.
-_OPTION_TABLES: dict[str, type] = {"ik": IkOptions}
+#: Sub-tables of ``[closed_loop]`` and the settings class each one fills.
+_OPTION_TABLES: dict[str, type] = {"limbs": LimbMotionOptions, "ik": IkOptions}
 
 
 def loop_options_for(scenario: Scenario, planner: str | None = None,
@@ -304,7 +316,8 @@ class ClosedLoop:
                        tick_ms=scenario.dt * 1e3,
                        forced_failures=o.forced_mpc_failures, warm_start=o.warm_start,
                        reject_unbalanced=o.reject_unbalanced, near_steps=o.near_steps,
-                       near_sole_size=o.near_sole_size))
+                       near_sole_size=o.near_sole_size,
+                       free_intermediate_end_velocity=o.free_intermediate_end_velocity))
         self.fall = FallDetector(self.model, names.PELVIS_BODY, names.TORSO_BODY,
                                  names.FOOT_GEOMS + names.HAND_GEOMS,
                                  float(self.model.key(names.HALF_SITTING).qpos[2]),
@@ -352,6 +365,7 @@ class ClosedLoop:
         self._forces_time = -1.0
         self._foot_yaw: dict[str, float] = {}  # contact name -> latched yaw, in [rad]
         self._swing_yaw_offset: dict[str, float] = {}  # at lift-off: latched - planned
+        self._hand_cmd: dict[str, np.ndarray] = {}
 
     # ------------------------------------------------------------------ measurements
 
@@ -569,11 +583,14 @@ class ClosedLoop:
             target[2] = min(target[2], support + self.options.stance_max_height)
         limbs = {}
         for contact in self.scenario.contact_plan.contacts:
+            site = self.names.CONTACT_SITE_OF[contact.name]
             limb = self.limbs.target(contact, t)
             if limb is not None and contact.kind == "rectangle" \
                     and self.options.foot_yaw_latch_force is not None:
                 limb = self._latch_foot_yaw(contact.name, limb)
-            limbs[self.names.CONTACT_SITE_OF[contact.name]] = limb
+            if contact.kind == "point" and self.options.hand_max_speed > 0.0:
+                limb = self._rate_limited(site, limb)
+            limbs[site] = limb
         self.com_target = target
         return IkTargets(com=target, limbs=limbs, torso_yaw=0.0)
 
@@ -612,6 +629,24 @@ class ClosedLoop:
             self._foot_yaw[name] = float(np.arctan2(site[3], site[0]))
         return replace(limb, rotation=rotation_from_normal(limb.rotation[:, 2],
                                                            self._foot_yaw[name]))
+
+    def _rate_limited(self, site: str, limb: LimbTarget | None) -> LimbTarget | None:
+        """``limb`` moved from the previous target at most ``hand_max_speed``.
+
+        A new target (after none) starts at the site's measured position.
+        """
+        if limb is None:
+            self._hand_cmd.pop(site, None)
+            return None
+        previous = self._hand_cmd.get(site)
+        if previous is None:
+            previous = self.data.site_xpos[self.model.site(site).id].copy()
+        step = limb.position - previous
+        reach = self.options.hand_max_speed * self.options.ik_period
+        norm = float(np.linalg.norm(step))
+        position = limb.position.copy() if norm <= reach else previous + step * (reach / norm)
+        self._hand_cmd[site] = position
+        return LimbTarget(position, limb.rotation, limb.in_contact, limb.swing_phase)
 
     def mpc_tick(self) -> MpcUpdate:
         """Solve the MPC from the measured CoM."""

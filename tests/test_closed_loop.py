@@ -42,9 +42,12 @@ NOT_YET = {
                           "but the CoM ends 7.7 cm and a foot 12 cm off, torso yaw 15 deg",
     ("walk-hand", "fpp-sca"): "the right elbow touches the wall (a fall), as in 5 of 6 "
                               "neighbouring settings without the foot-yaw latch",
-    ("stairs-hand", "aqp"): "the closed-loop variant falls in the first step up (torso "
-                            "tilt)",
-    ("stairs-hand", "fpp-sca"): "as stairs-hand with aqp",
+    ("stairs-hand", "aqp"): "climbs step 1 (left foot within 2 cm), then tips backwards "
+                            "once the rear foot leaves: torso tilt 45.5 deg at 2.44 s, "
+                            "hand 0.5 N (the CoM stops 7-10 cm behind the raised foot "
+                            "in the double support; see closed_loop/stairs-hand.toml)",
+    ("stairs-hand", "fpp-sca"): "as with aqp: the head touches the ground at 2.64 s, the "
+                                "hand bears 6.7 N over 8 % of its interval",
 }
 
 RUNS = [("walk", "aqp"), ("walk", "fpp-sca"), ("walk-hand", "aqp"), ("walk-hand", "fpp-sca"),
