@@ -46,8 +46,8 @@ NOT_YET = {
                             "once the rear foot leaves: torso tilt 45.5 deg at 2.44 s, "
                             "hand 0.5 N (the CoM stops 7-10 cm behind the raised foot "
                             "in the double support; see closed_loop/stairs-hand.toml)",
-    ("stairs-hand", "fpp-sca"): "as with aqp: the head touches the ground at 2.64 s, the "
-                                "hand bears 6.7 N over 8 % of its interval",
+    ("stairs-hand", "fpp-sca"): "as with aqp: the head touches the step at 2.64 s, the "
+                                "hand bears 4 N over 6 % of its interval",
 }
 
 RUNS = [("walk", "aqp"), ("walk", "fpp-sca"), ("walk-hand", "aqp"), ("walk-hand", "fpp-sca"),
