@@ -103,8 +103,11 @@ class LoopOptions:
             (see :mod:`mcwalk.controller.mpc`; 0: off).
         near_sole_size: ``(length, width)`` of the feet over those steps, in [m].
         foot_yaw_latch_force: A foot the plan has in contact, once its measured normal
-            force exceeds this [N], is held at the yaw it landed with (``None``: always
-            at the planned yaw); see :meth:`ClosedLoop.ik_targets`.
+            force exceeds this [N], is held at the yaw it landed with (``None``, the
+            default: always at the planned yaw); see :meth:`ClosedLoop._latch_foot_yaw`.
+            Off by default: at 50 N it made the undisturbed ``walk`` with AQP a little
+            better (torso yaw 7.1 -> 6.6 deg, worst foot 1.2 -> 0.8 cm) but 4 pushes of
+            the robustness campaign that AQP survives without it made the robot fall.
         free_intermediate_end_velocity: See
             :class:`~mcwalk.controller.mpc.MpcOptions` (off: the scenario's terminal
             velocity condition ends every horizon).
@@ -141,7 +144,7 @@ class LoopOptions:
     disturbance: Disturbance | None = None
     near_steps: int = 0
     near_sole_size: tuple[float, float] | None = None
-    foot_yaw_latch_force: float | None = 50.0
+    foot_yaw_latch_force: float | None = None
 
     def __post_init__(self) -> None:
         if self.near_sole_size is not None:  # a TOML or JSON list

@@ -35,19 +35,19 @@ def _check(summary: dict[str, Any]) -> None:
 
 
 NOT_YET = {
-    ("walk", "fpp-sca"): "stands, 4 failed ticks, feet 0.4 cm and yaw 7.3 deg, but the CoM "
-                         "ends 12 cm from the final CoM (0 of 6 neighbouring loop settings "
-                         "meet every target, see the README)",
+    ("walk", "fpp-sca"): "stands, 3 failed ticks, but the CoM overshoots and ends 7.3 cm "
+                         "from the final CoM, worst foot 2.1 cm, torso yaw 10.3 deg (0 of "
+                         "6 neighbouring loop settings meet every target, see the README)",
     ("walk-hand", "aqp"): "stands, the hand bears 34 N on the wall (94 % of its interval), "
-                          "but the CoM ends 7.7 cm and a foot 12 cm off, torso yaw 15 deg",
-    ("walk-hand", "fpp-sca"): "the right elbow touches the wall (a fall), as in 5 of 6 "
-                              "neighbouring settings without the foot-yaw latch",
+                          "but the CoM and a foot end 10 cm off, torso yaw 13 deg",
+    ("walk-hand", "fpp-sca"): "stands, but a foot ends 21 cm off and the torso yaws 21 deg "
+                              "(5 of 6 neighbouring settings fall: the elbow on the wall)",
     ("stairs-hand", "aqp"): "climbs step 1 (left foot within 2 cm), then tips backwards "
                             "once the rear foot leaves: torso tilt 45.5 deg at 2.44 s, "
                             "hand 0.5 N (the CoM stops 7-10 cm behind the raised foot "
                             "in the double support; see closed_loop/stairs-hand.toml)",
     ("stairs-hand", "fpp-sca"): "as with aqp: the head touches the step at 2.64 s, the "
-                                "hand bears 4 N over 6 % of its interval",
+                                "hand bears 7 N over 8 % of its interval",
 }
 
 RUNS = [("walk", "aqp"), ("walk", "fpp-sca"), ("walk-hand", "aqp"), ("walk-hand", "fpp-sca"),
