@@ -1,7 +1,8 @@
 """Markdown tables of a sweep's CSV files (for the README), and its plots redrawn.
 
 ``python -m mcwalk.sim.sweep_report DIR`` prints the tables of ``DIR/thresholds.csv``
-(a ``--bisect`` sweep) or ``DIR/runs.csv`` (any other), and redraws the plots.
+(a ``--bisect`` sweep) or ``DIR/runs.csv`` (any other; for an ``--impulses`` grid also the
+survivals per phase and impulse), and redraws the plots.
 """
 
 from __future__ import annotations
@@ -73,6 +74,25 @@ def condition_table(rows: list[dict[str, str]]) -> str:
     return "\n".join(lines)
 
 
+def grid_table(rows: list[dict[str, str]]) -> str:
+    """Survived / runs per (planner, direction, phase), one column per impulse.
+
+    The rows of an ``--impulses`` sweep: each cell counts the push moments of that phase.
+    """
+    impulses = sorted({float(r["impulse_ns"]) for r in rows})
+    cells: dict[tuple[str, str, str], dict[float, list[bool]]] = defaultdict(
+        lambda: defaultdict(list))
+    for r in rows:
+        key = (r["planner"], r["direction"], r["phase"])
+        cells[key][float(r["impulse_ns"])].append(r["fell"] != "True" and not r["error"])
+    head = "| planner | direction | phase | " + " | ".join(f"{j:g} N s" for j in impulses) + " |"
+    lines = [head, "|" + "---|" * (3 + len(impulses))]
+    for (planner, direction, phase), by_impulse in cells.items():
+        counts = [f"{sum(by_impulse[j])}/{len(by_impulse[j])}" for j in impulses]
+        lines.append(f"| {planner} | {direction} | {phase} | " + " | ".join(counts) + " |")
+    return "\n".join(lines)
+
+
 def main(directory: str) -> int:
     """Print the tables of a sweep directory and redraw its threshold plots."""
     out = Path(directory)
@@ -83,9 +103,17 @@ def main(directory: str) -> int:
         plot_survival_from_thresholds(records, out / "survival.png", title)
         plot_thresholds(records, out / "thresholds.png", title)
     else:
-        print(condition_table(read_table(out / "runs.csv")))
+        rows = read_table(out / "runs.csv")
+        print(condition_table(rows))
+        if any(r.get("impulse_ns") for r in rows):
+            print()
+            print(grid_table([r for r in rows if r.get("impulse_ns")]))
     return 0
 
 
 if __name__ == "__main__":
+    if len(sys.argv) != 2 or sys.argv[1].startswith("-"):
+        print("usage: python -m mcwalk.sim.sweep_report DIR  (a `mcwalk sweep --out` folder)",
+              file=sys.stderr)
+        sys.exit(2)
     sys.exit(main(sys.argv[1]))

@@ -132,3 +132,18 @@ def test_the_same_grid_on_ray_local(stand: Path, tmp_path: Path) -> None:
         runner.close()
         table.close()
     _check_tiny_grid(read_table(tmp_path / "runs.csv"))
+
+
+def test_grid_table_counts_survivals_per_phase_and_impulse() -> None:
+    from mcwalk.sim.sweep_report import grid_table
+
+    def row(moment: str, impulse: str, fell: bool, error: str = "") -> dict[str, str]:
+        return {"planner": "aqp", "direction": "forward", "phase": "ds2", "moment": moment,
+                "impulse_ns": impulse, "fell": str(fell), "error": error}
+
+    rows = [row("ds2@25%", "5", False), row("ds2@50%", "5", True), row("ds2@75%", "5", False),
+            row("ds2@25%", "10", True), row("ds2@50%", "10", False, error="InputError"),
+            row("ds2@75%", "10", True)]
+    table = grid_table(rows).splitlines()
+    assert table[0] == "| planner | direction | phase | 5 N s | 10 N s |"
+    assert table[2] == "| aqp | forward | ds2 | 2/3 | 0/3 |"
