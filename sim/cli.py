@@ -137,7 +137,7 @@ def parse_loop_settings(items: list[str]) -> dict[str, object]:
     """
     import tomllib
 
-    from mcwalk.sim.loop import SCENARIO_LOOP_SETTINGS
+    from mcwalk.sim.loop_options import SCENARIO_LOOP_SETTINGS
 
     out: dict[str, object] = {}
     for item in items:
@@ -164,7 +164,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.video:
         _enable_headless_gl()
     from mcwalk.controller.scenario import load_run_scenario
-    from mcwalk.sim.loop import ClosedLoop, LoopOptions, loop_options_for
+    from mcwalk.sim.loop import ClosedLoop
+    from mcwalk.sim.loop_options import LoopOptions, loop_options_for
     from mcwalk.sim.recorder_signals import install_signal_handlers
     from mcwalk.sim.run_session import ProgressBar, default_log_path, open_run_recorder, run_loop
     from mcwalk.sim.sweep_cli import disturbance_from_args

@@ -12,210 +12,28 @@ MPC tick. The MPC stays the source of the plan; the correction only acts on its 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, fields, replace
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import mujoco
 import numpy as np
 
 from mcwalk.controller.contact_plan import rotation_from_normal
-from mcwalk.controller.limb_motion import LimbMotion, LimbMotionOptions, LimbTarget, smoothstep
+from mcwalk.controller.limb_motion import LimbMotion, LimbTarget, smoothstep
 from mcwalk.controller.mpc import MpcOptions, MpcUpdate, RecedingHorizonMpc
 from mcwalk.controller.plan import Plan
 from mcwalk.controller.planner import make_planner
 from mcwalk.controller.scenario import Scenario
 from mcwalk.controller.trajectory import ComSample, sample_plan
-from mcwalk.controller.wbik import IkOptions, IkTargets, WholeBodyIk
+from mcwalk.controller.wbik import IkTargets, WholeBodyIk
 from mcwalk.errors import InputError, SolverError
 from mcwalk.sim.fall import FallDetector
+from mcwalk.sim.flight import ballistic_reference, flight_intervals, landing_height, plan_in_flight
+from mcwalk.sim.loop_options import LoopOptions, loop_options_for
 
 #: The shortest loss of all foot contacts taken as a flight by the landing logic, in [s].
 MIN_FLIGHT_S = 0.05
-
-
-@dataclass(frozen=True)
-class LoopOptions:
-    """Settings of a closed-loop run.
-
-    Attributes:
-        ik_period: IK period, in [s] (a multiple of the physics time step).
-        horizon_steps: MPC horizon ``K``.
-        settle_time: Time simulated after the scenario's end, in [s].
-        k_dcm: Gain of the capture-point correction (dimensionless).
-        ik: IK weights.
-        limbs: Limb trajectory settings.
-        forced_mpc_failures: Test hook: MPC tick indices declared failed.
-        warm_start: Warm-start each MPC tick from the shifted previous plan.
-        reject_unbalanced: Keep the previous plan when a new one is not balanced.
-        velocity_filter_tau: Time constant of a first-order low-pass filter on the
-            measured CoM velocity given to the MPC, in [s] (0: none).
-        flight_com_height: In flight (no foot active in the contact plan), the height of
-            the measured CoM above the soles that the feet are commanded to (never below
-            their swing trajectories), in [m]: the feet follow the body vertically and are
-            ready to land with the legs bent by this much.
-        height_from_plan: Give the MPC the current plan's CoM height and vertical velocity
-            instead of the measured ones (the horizontal state stays measured), until the
-            end of the last planned flight. The IK tracks the height; re-planning it from a
-            measurement that lags a fast vertical reference (a jump's crouch and push-off)
-            restarts the reference below it at every tick, and the target saws. After the
-            flight the measured height is used again: the landing is re-planned from the
-            state the robot lands in (early or late, its height and velocity differ).
-        velocity_feedforward: Fraction of the servos' damping compensated by a velocity
-            feed-forward: each servo's target is the IK's position plus ``f kv / kp`` times
-            the IK's joint velocity (low-passed with ``velocity_feedforward_tau``), so that
-            its force is ``kp (q_ik - q) + kv (f qd_ik - qd)``. 0 (default): the position
-            alone, whose damping term ``-kv qd`` brakes fast motions (a take-off).
-        velocity_feedforward_tau: Time constant of that low-pass filter, in [s].
-        feedforward_window: If > 0, the velocity feed-forward acts only from this long
-            before a planned flight (no foot active in the contact plan) to its end, in
-            [s]: the take-off; elsewhere it amplifies the IK's step-to-step jitter.
-        reference_blend_time: After each MPC tick, the CoM reference goes from the
-            previous plan's to the new plan's over this time, in [s] (minimum-jerk
-            weights; 0: switch at once). A new plan starts at the measured state, so the
-            reference jumps at every tick by the tracking error; near a joint limit (a
-            deep crouch with the ankles at their stop) the IK turns such a jump into a
-            fast knee flexion that lifts the feet.
-        ballistic_reference: Around a planned flight, take the CoM reference from the
-            plan's ballistic arc (the parabola with the acceleration ``g`` through its
-            contact-free instants) from the last stance instant to the end of the flight,
-            and reach the arc's take-off state from the stance instant before with a cubic
-            (Hermite) segment. The plan's own interpolation (velocities by central
-            differences) smooths a 0.1 s push-off into a take-off velocity well below the
-            arc's. No effect in a scenario without a flight.
-        stance_max_height: If set, the CoM target given to the IK out of flight is at
-            most this high above the support, in [m]: at take-off the ballistic reference
-            rises above what straight legs reach, and an unreachable height makes the IK
-            trade it against the CoM's horizontal position.
-        landing_deceleration: If > 0, a measured touchdown after a planned flight (the
-            first IK tick with a sole in contact once the robot has been airborne for at
-            least ``MIN_FLIGHT_S``) starts a landing: the IK's CoM height target
-            decelerates from the measured height and vertical velocity at this rate, in
-            [m/s^2], to rest, until the first MPC tick at or after both the touchdown and
-            the planned end of the flight. A robot still in the air at the planned end
-            stays in flight mode until it touches down. Without it (0) the IK follows the
-            plan from its planned landing instant, whatever the real one.
-        disturbance: Pushes, model mismatch, noise and delay (robustness campaigns).
-        mpc_budget_ms: An MPC update slower than this is discarded, in [ms]. Far above the
-            100 ms tick by default, so that a run does not depend on the machine's load;
-            updates slower than the tick are reported as ``mpc_overruns``.
-        near_steps: The MPC's first steps that see the feet as ``near_sole_size``
-            (see :mod:`mcwalk.controller.mpc`; 0: off).
-        near_sole_size: ``(length, width)`` of the feet over those steps, in [m].
-        foot_yaw_latch_force: A foot the plan has in contact, once its measured normal
-            force exceeds this [N], is held at the yaw it landed with (``None``, the
-            default: always at the planned yaw); see :meth:`ClosedLoop._latch_foot_yaw`.
-            Off by default: at 50 N it made the undisturbed ``walk`` with AQP a little
-            better (torso yaw 7.1 -> 6.6 deg, worst foot 1.2 -> 0.8 cm) but 4 pushes of
-            the robustness campaign that AQP survives without it made the robot fall.
-        free_intermediate_end_velocity: See
-            :class:`~mcwalk.controller.mpc.MpcOptions` (off: the scenario's terminal
-            velocity condition ends every horizon).
-        hand_max_speed: Speed limit of a hand's target, in [m/s] (0: none). A hand gets a
-            target only from ``approach_time`` before its phase, at the standoff point,
-            which may be 0.5 m from where the posture task held it: without a limit the
-            IK swings the arm there within a few ticks, and the reaction tilts the torso.
-            With one the target starts at the hand's measured position and moves towards
-            the planned one at most this fast.
-    """
-
-    ik_period: float = 0.004
-    horizon_steps: int = 16
-    settle_time: float = 1.0
-    k_dcm: float = 1.0
-    ik: IkOptions = field(default_factory=IkOptions)
-    limbs: LimbMotionOptions = field(default_factory=LimbMotionOptions)
-    forced_mpc_failures: frozenset[int] = field(default_factory=frozenset)
-    warm_start: bool = True
-    reject_unbalanced: bool = True
-    velocity_filter_tau: float = 0.05
-    mpc_budget_ms: float = 2000.0
-    flight_com_height: float = 0.66
-    height_from_plan: bool = False
-    velocity_feedforward: float = 0.0
-    velocity_feedforward_tau: float = 0.01
-    feedforward_window: float = 0.0
-    reference_blend_time: float = 0.0
-    ballistic_reference: bool = True
-    stance_max_height: float | None = None
-    landing_deceleration: float = 0.0
-    free_intermediate_end_velocity: bool = False
-    hand_max_speed: float = 0.0
-    disturbance: Disturbance | None = None
-    near_steps: int = 0
-    near_sole_size: tuple[float, float] | None = None
-    foot_yaw_latch_force: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.near_sole_size is not None:  # a TOML or JSON list
-            object.__setattr__(self, "near_sole_size",
-                               tuple(float(v) for v in self.near_sole_size))
-
-
-#: The settings a scenario's ``[closed_loop]`` table (and ``mcwalk run --set``) may give.
-SCENARIO_LOOP_SETTINGS = ("ik_period", "horizon_steps", "settle_time", "k_dcm",
-                          "warm_start", "reject_unbalanced", "velocity_filter_tau",
-                          "mpc_budget_ms", "near_steps", "near_sole_size",
-                          "foot_yaw_latch_force", "flight_com_height", "height_from_plan",
-                          "velocity_feedforward", "velocity_feedforward_tau",
-                          "feedforward_window", "reference_blend_time",
-                          "ballistic_reference", "stance_max_height", "landing_deceleration",
-                          "free_intermediate_end_velocity", "hand_max_speed")
-_PLANNER_TABLES = ("aqp", "fpp_sca")
-#: Sub-tables of ``[closed_loop]`` and the settings class each one fills.
-_OPTION_TABLES: dict[str, type] = {"limbs": LimbMotionOptions, "ik": IkOptions}
-
-
-def loop_options_for(scenario: Scenario, planner: str | None = None,
-                     **overrides: Any) -> LoopOptions:
-    """The loop settings of a scenario and planner.
-
-    In order: the scenario's ``[closed_loop]`` table, the planner's sub-table
-    (``[closed_loop.aqp]``, ``[closed_loop.fpp_sca]``), then ``overrides``.
-
-    A ``[closed_loop.ik]`` sub-table sets :class:`IkOptions` fields (the others keep
-    their defaults).
-
-    Raises:
-        ScenarioError: A key of ``[closed_loop]`` (or of ``[closed_loop.ik]``) that is not
-            a loop (IK) setting.
-    """
-    from mcwalk.errors import ScenarioError
-
-    def read(table: Any, path: str) -> dict[str, Any]:
-        values: dict[str, Any] = {}
-        for key, value in table.items():
-            if key in _OPTION_TABLES:
-                values[key] = read_options(key, value, f"{path}.{key}")
-                continue
-            if key not in SCENARIO_LOOP_SETTINGS:
-                raise ScenarioError(f"{path}.{key}", "unknown closed-loop setting; expected "
-                                    f"one of {', '.join(SCENARIO_LOOP_SETTINGS)}",
-                                    scenario.source)
-            values[key] = value
-        return values
-
-    def read_options(key: str, table: Any, path: str) -> Any:
-        cls = _OPTION_TABLES[key]
-        if not isinstance(table, Mapping):
-            raise ScenarioError(path, "expected a table", scenario.source)
-        known = {f.name for f in fields(cls)}
-        for name in table:
-            if name not in known:
-                raise ScenarioError(f"{path}.{name}", f"unknown {key} setting; expected one "
-                                    f"of {', '.join(sorted(known))}", scenario.source)
-        return cls(**table)
-
-    common = {k: v for k, v in scenario.closed_loop.items() if k not in _PLANNER_TABLES}
-    values = read(common, "closed_loop")
-    for key in _PLANNER_TABLES:
-        table = scenario.closed_loop.get(key)
-        if table is not None and not isinstance(table, Mapping):
-            raise ScenarioError(f"closed_loop.{key}", "expected a table", scenario.source)
-        if table is not None and planner is not None and planner.replace("-", "_") == key:
-            values.update(read(table, f"closed_loop.{key}"))
-    values.update(overrides)
-    return LoopOptions(**values)
 
 
 class Disturbance(Protocol):
@@ -337,16 +155,8 @@ class ClosedLoop:
         self.damping_time = -self.model.actuator_biasprm[:, 2] / self.model.actuator_gainprm[:, 0]
         self.qd_cmd = np.zeros(self.model.nu)
         #: The planned flights: intervals where the contact plan has no foot active [s].
-        self.flight_intervals: list[tuple[float, float]] = []
-        step = self.model.opt.timestep
-        start: float | None = None
-        for k in range(int(round(scenario.duration / step)) + 1):
-            free = self.in_flight(k * step)
-            if free and start is None:
-                start = k * step
-            elif not free and start is not None:
-                self.flight_intervals.append((start, k * step))
-                start = None
+        self.flight_intervals = flight_intervals(scenario.contact_plan, scenario.duration,
+                                                 self.model.opt.timestep)
         self.metrics = RunMetrics()
         self._limb_geoms = {self.model.geom(g).id for g in names.FOOT_GEOMS + names.HAND_GEOMS}
         self._last_free = 0.0
@@ -425,55 +235,15 @@ class ClosedLoop:
 
     def in_flight(self, t: float) -> bool:
         """Whether the contact plan has no foot active at ``t`` (a jump's flight)."""
-        feet = [c for c in self.scenario.contact_plan.contacts if c.kind == "rectangle"]
-        duration = self.scenario.duration
-        return bool(feet) and all(c.active_phase(min(t, duration), duration) is None
-                                  for c in feet)
+        return plan_in_flight(self.scenario.contact_plan, self.scenario.duration, t)
 
     def _ballistic_reference(self, t: float) -> ComSample | None:
         """The reference from the plan's ballistic arc around a flight (or ``None``)."""
         plan = self.mpc.plan
-        if plan is None or not self.options.ballistic_reference or plan.num_steps < 2:
+        if plan is None or not self.options.ballistic_reference:
             return None
-        times = plan.times
-        dt = float(times[1] - times[0])
-        g = np.asarray(self.scenario.gravity, dtype=float)
-        for start, end in self.flight_intervals:
-            if not start - 2.0 * dt - 1e-9 <= t <= end + 1e-9:
-                continue
-            nodes = [i for i, ti in enumerate(times) if start - 1e-9 <= ti < end]
-            if len(nodes) < 2:
-                return None
-            i0 = nodes[0]
-            v0 = (plan.com[i0 + 1] - plan.com[i0]) / dt - g * dt / 2.0
-
-            def arc(tt: float, i0: int = i0, v0: np.ndarray = v0) -> tuple[np.ndarray,
-                                                                             np.ndarray]:
-                tau = tt - float(times[i0])
-                return plan.com[i0] + v0 * tau + g * tau * tau / 2.0, v0 + g * tau
-
-            t_off, t_on = float(times[i0]) - dt, float(times[nodes[-1]]) + dt
-            if t_off - 1e-9 <= t <= t_on + 1e-9:
-                p, v = arc(t)
-                return ComSample(p, v, g.copy())
-            if t < t_off and i0 >= 2:  # the push: from the instant before to the arc
-                j = i0 - 2
-                p0 = plan.com[j]
-                m0 = plan.com_vel[0] if j == 0 else (plan.com[j + 1] - plan.com[j - 1]) / (
-                    2.0 * dt)
-                p1, m1 = arc(t_off)
-                s = float(np.clip((t - float(times[j])) / dt, 0.0, 1.0))
-                h = (2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2,
-                     s**3 - s**2)
-                d = (6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s,
-                     3 * s**2 - 2 * s)
-                e = (12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2)
-                pos = h[0] * p0 + h[1] * dt * m0 + h[2] * p1 + h[3] * dt * m1
-                vel = (d[0] * p0 + d[1] * dt * m0 + d[2] * p1 + d[3] * dt * m1) / dt
-                acc = (e[0] * p0 + e[1] * dt * m0 + e[2] * p1 + e[3] * dt * m1) / dt**2
-                return ComSample(pos, vel, acc)
-            return None
-        return None
+        return ballistic_reference(plan, t, self.flight_intervals,
+                                   np.asarray(self.scenario.gravity, dtype=float))
 
     def com_reference(self, t: float) -> ComSample:
         """The plan's CoM at ``t``, blended from the previous plan after a tick.
@@ -531,14 +301,7 @@ class ClosedLoop:
     def _landing_height(self, t: float) -> tuple[float, float]:
         """The landing's CoM height target and vertical velocity at ``t``."""
         assert self._touchdown is not None
-        t0, z0, v0 = self._touchdown
-        a = self.options.landing_deceleration
-        tau = t - t0
-        if v0 >= 0.0:
-            return z0, 0.0
-        stop = -v0 / a
-        tau = min(tau, stop)
-        return z0 + v0 * tau + a * tau * tau / 2.0, v0 + a * tau
+        return landing_height(self._touchdown, self.options.landing_deceleration, t)
 
     def ik_targets(self, t: float) -> IkTargets:
         """CoM (reference + DCM correction) and limb targets at time ``t``.

@@ -9,7 +9,7 @@ model is rebuilt from the scenario by :func:`mcwalk.models.build_scene`. The log
   meshes from ``assets/`` beside it, so a mesh is ``assets/assets/<file>``; this is the
   convention :func:`mcwalk.sim.replay_video.load_model` follows);
 - the ``mcwalk`` metadata record: scenario, planner, seed, horizon, rates, the full
-  :class:`~mcwalk.sim.loop.LoopOptions` as JSON (``loop_options``), and what
+  :class:`~mcwalk.sim.loop_options.LoopOptions` as JSON (``loop_options``), and what
   :func:`mcwalk.sim.log_provenance.provenance` adds (versions, git revision).
 """
 
@@ -25,7 +25,8 @@ from typing import Any, TypeVar
 from mcwalk.controller.scenario import Scenario, builtin_scenarios, closed_loop_scenarios
 from mcwalk.errors import InputError, LogError
 from mcwalk.sim import log_topics as topics
-from mcwalk.sim.loop import ClosedLoop, LoopOptions
+from mcwalk.sim.loop import ClosedLoop
+from mcwalk.sim.loop_options import LoopOptions
 
 _BUILTIN = "builtin:"
 _CLOSED_LOOP = "closed_loop/"

@@ -75,7 +75,8 @@ def run_task(task: SweepTask) -> dict[str, Any]:
     rather than raised, so that one bad run does not end the sweep; anything else raises.
     """
     from mcwalk.controller.scenario import load_run_scenario
-    from mcwalk.sim.loop import ClosedLoop, loop_options_for
+    from mcwalk.sim.loop import ClosedLoop
+    from mcwalk.sim.loop_options import loop_options_for
 
     row: dict[str, Any] = {"scenario": task.scenario, "planner": task.planner,
                            "seed": task.seed, "disturbance": task.disturbance.label()}

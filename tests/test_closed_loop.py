@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from mcwalk.controller.scenario import closed_loop_scenarios, load_run_scenario
-from mcwalk.sim.loop import ClosedLoop, loop_options_for
+from mcwalk.sim.loop import ClosedLoop
+from mcwalk.sim.loop_options import loop_options_for
 
 
 @cache

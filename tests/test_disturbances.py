@@ -22,7 +22,8 @@ from mcwalk.sim.disturbances import (
     parse_vector,
 )
 from mcwalk.sim.gait_phases import gait_phases, push_moments
-from mcwalk.sim.loop import ClosedLoop, LoopOptions
+from mcwalk.sim.loop import ClosedLoop
+from mcwalk.sim.loop_options import LoopOptions
 from mcwalk.sim.sweep_cli import add_disturbance_arguments, disturbance_from_args
 
 WALK = Path(__file__).parents[1] / "controller" / "scenarios" / "closed_loop" / "walk.toml"

@@ -97,7 +97,7 @@ def _transforms(message: bytes) -> list[dict[str, Any]]:
 
 
 def test_round_trip_with_the_plain_mcap_reader(walk_run: tuple[Path, dict[str, Any]]) -> None:
-    from mcwalk.sim.loop import LoopOptions
+    from mcwalk.sim.loop_options import LoopOptions
     from mcwalk.sim.run_provenance import options_from_json
     from mcwalk.sim.run_recording import RecordingRates
 
@@ -293,7 +293,7 @@ def test_verify_needs_run_metadata(tmp_path: Path) -> None:
 
 def test_loop_options_round_trip() -> None:
     from mcwalk.controller.limb_motion import LimbMotionOptions
-    from mcwalk.sim.loop import LoopOptions
+    from mcwalk.sim.loop_options import LoopOptions
     from mcwalk.sim.run_provenance import options_from_json, options_to_json
 
     options = LoopOptions(settle_time=0.25, k_dcm=0.7, forced_mpc_failures=frozenset({3, 1}),

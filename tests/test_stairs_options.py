@@ -15,7 +15,7 @@ from mcwalk.controller.mpc import MpcOptions, RecedingHorizonMpc
 from mcwalk.controller.planner import make_planner
 from mcwalk.controller.scenario import closed_loop_scenarios, load_run_scenario, parse_scenario
 from mcwalk.errors import InputError, ScenarioError
-from mcwalk.sim.loop import LoopOptions, loop_options_for
+from mcwalk.sim.loop_options import LoopOptions, loop_options_for
 
 
 def _stairs_data() -> dict[str, Any]:
