@@ -14,7 +14,7 @@ import numpy as np
 
 from mcwalk.controller.contact_plan import ContactSamples, FloatArray
 from mcwalk.controller.scenario import Scenario
-from mcwalk.errors import InputError
+from mcwalk.errors import InfeasibleError, InputError
 
 
 @dataclass(frozen=True)
@@ -95,6 +95,11 @@ class Horizon:
         ``-inf``/``inf`` where no bound applies (no active foot, or no bound set), and at
         ``t_0``: ``x_0`` is the measured state, fixed, and a measurement just outside the
         bounds would make the whole horizon infeasible.
+
+        Raises:
+            InfeasibleError: At some instant the lower bound is above the upper one (e.g.
+                ``min_height_above_support`` over a step's tread against
+                ``max_height_above_lowest_support`` over the floor).
         """
         top, bottom = self.support_top(), self.support_bottom()
         has = np.isfinite(top)
@@ -107,6 +112,14 @@ class Horizon:
             hi[has] = top[has] + self.max_height_above_support
         if self.max_height_above_lowest_support is not None:
             hi[has] = np.minimum(hi[has], bottom[has] + self.max_height_above_lowest_support)
+        bad = np.flatnonzero(lo > hi)
+        if bad.size:
+            i = int(bad[0])
+            raise InfeasibleError(
+                f"the CoM height bounds contradict at t = {self.times[i]:.2f} s: at least "
+                f"{lo[i]:.3f} m, at most {hi[i]:.3f} m (the scenario's [com] height bounds "
+                "over its supports there)", steps=[int(j) for j in bad],
+                violations=[float(lo[j] - hi[j]) for j in bad])
         return lo, hi
 
 

@@ -123,3 +123,14 @@ def test_free_intermediate_end_velocity_only_frees_intermediate_horizons() -> No
     assert not mpc(True).horizon_at(0.0, x, v, None).terminal_velocity_zero
     # The horizon that reaches the scenario's end keeps x(T) at rest.
     assert mpc(True).horizon_at(scenario.duration - 0.5, x, v, None).terminal_velocity_zero
+
+
+def test_contradicting_height_bounds_are_reported_not_sent_to_the_solver() -> None:
+    # min 0.50 m above the highest foot (on step 1, 0.15 m) against at most 0.64 m above the
+    # lowest (the floor) leaves no height in the double support across the step.
+    from mcwalk.controller.horizon import full_horizon
+    from mcwalk.errors import InfeasibleError
+
+    scenario = replace(load_run_scenario("stairs-hand"), max_height_above_lowest_support=0.64)
+    with pytest.raises(InfeasibleError, match="height bounds contradict at t = "):
+        full_horizon(scenario, mass=40.53).height_bounds()
