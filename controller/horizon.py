@@ -75,19 +75,22 @@ class Horizon:
 
         Only rectangle contacts (feet) count: the reach bound is about the legs.
         """
-        c = self.contacts
-        is_sole = np.array([c.kinds[i] == "rectangle" for i in c.contact_of_point])
-        z = np.where(c.active & is_sole[None, :], c.points[:, :, 2], -np.inf)
-        top = z.max(axis=1)
-        return np.where(np.isfinite(top), top, np.nan)
+        return self._sole_heights()[0]
 
     def support_bottom(self) -> FloatArray:
         """Per instant, the height of the lowest active sole point, in [m] (nan: none)."""
+        return self._sole_heights()[1]
+
+    def _sole_heights(self) -> tuple[FloatArray, FloatArray]:
+        """:meth:`support_top` and :meth:`support_bottom`, from one mask of the soles."""
         c = self.contacts
         is_sole = np.array([c.kinds[i] == "rectangle" for i in c.contact_of_point])
-        z = np.where(c.active & is_sole[None, :], c.points[:, :, 2], np.inf)
-        bottom = z.min(axis=1)
-        return np.where(np.isfinite(bottom), bottom, np.nan)
+        on = c.active & is_sole[None, :]
+        z = c.points[:, :, 2]
+        top = np.where(on, z, -np.inf).max(axis=1)
+        bottom = np.where(on, z, np.inf).min(axis=1)
+        return (np.where(np.isfinite(top), top, np.nan),
+                np.where(np.isfinite(bottom), bottom, np.nan))
 
     def height_bounds(self) -> tuple[FloatArray, FloatArray]:
         """Per instant, the bounds on the CoM height from the reach bounds, in [m].
@@ -101,7 +104,7 @@ class Horizon:
                 ``min_height_above_support`` over a step's tread against
                 ``max_height_above_lowest_support`` over the floor).
         """
-        top, bottom = self.support_top(), self.support_bottom()
+        top, bottom = self._sole_heights()
         has = np.isfinite(top)
         has[0] = False
         lo = np.full(top.shape, -np.inf)
