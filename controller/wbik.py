@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import mink
 import mujoco
 import numpy as np
+import qpsolvers
 
 from mcwalk.controller.contact_plan import FloatArray
 from mcwalk.controller.limb_motion import LimbTarget
@@ -154,6 +155,7 @@ class WholeBodyIk:
         self.base_task = mink.FrameTask(root, "body", position_cost=1e3, orientation_cost=1e3,
                                         gain=1.0)
         self._limb_kind: dict[str, tuple[bool, bool]] = {}
+        self._torso_yaw: float | None = None  # the yaw of the torso task's current target
         self.posture_task.set_target(np.array(posture, dtype=float))
         self.limits: list[mink.Limit] = [mink.ConfigurationLimit(model)]
         if velocity_limits and o.velocity_limit_scale is not None:
@@ -206,16 +208,21 @@ class WholeBodyIk:
         if targets.anchor_full:
             self.base_task.set_target_from_configuration(self.configuration)
             tasks.append(self.base_task)
-        c, s = np.cos(targets.torso_yaw), np.sin(targets.torso_yaw)
-        torso = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        self.torso_task.set_target(mink.SE3.from_rotation_and_translation(
-            mink.SO3.from_matrix(torso), np.zeros(3)))
+        if targets.torso_yaw != self._torso_yaw:  # the same SE3 target as long as the yaw is
+            self._torso_yaw = targets.torso_yaw
+            c, s = np.cos(targets.torso_yaw), np.sin(targets.torso_yaw)
+            torso = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            self.torso_task.set_target(mink.SE3.from_rotation_and_translation(
+                mink.SO3.from_matrix(torso), np.zeros(3)))
         tasks.append(self.torso_task)
-        try:
-            velocity = mink.solve_ik(self.configuration, tasks, dt, solver=o.solver,
-                                     damping=o.damping, limits=self.limits)
-        except mink.NoSolutionFound as exc:
-            raise SolverError(o.solver, "no solution", f"whole-body IK: {exc}") from None
+        # mink.solve_ik without its per-call check of the configuration against the joint
+        # limits (a warning only, 4 % of the IK's time): the ConfigurationLimit keeps the
+        # integrated configuration inside them.
+        problem = mink.build_ik(self.configuration, tasks, dt, o.damping, self.limits)
+        result = qpsolvers.solve_problem(problem, solver=o.solver)
+        if not result.found or result.x is None:
+            raise SolverError(o.solver, "no solution", "whole-body IK: no QP solution")
+        velocity = np.asarray(result.x) / dt
         if not np.isfinite(velocity).all():
             raise SolverError(o.solver, "non-finite", "whole-body IK velocity")
         self.configuration.integrate_inplace(velocity, dt)
