@@ -27,12 +27,17 @@ def finite_or_none(obj: Any) -> Any:
     return obj
 
 
+#: One encoder for every message (``json.dumps`` with options builds a new one per call);
+#: the recorder's messages are trees of fresh dicts and lists, never circular.
+_ENCODER = json.JSONEncoder(allow_nan=False, separators=(",", ":"), check_circular=False)
+
+
 def dumps(obj: dict[str, Any]) -> bytes:
     """Compact JSON; NaN and inf become ``null`` (JSON has neither; Foxglove rejects them)."""
     try:
-        text = json.dumps(obj, allow_nan=False, separators=(",", ":"))
+        text = _ENCODER.encode(obj)
     except ValueError:
-        text = json.dumps(finite_or_none(obj), allow_nan=False, separators=(",", ":"))
+        text = _ENCODER.encode(finite_or_none(obj))
     return text.encode()
 
 
