@@ -63,8 +63,8 @@ class MpcOptions:
             planner's own initial guess: AQP's straight line, FPP-SCA's zero jerk).
         reject_unbalanced: Count a plan the planner reports unbalanced as a failure and
             keep the previous one (else use it, and count it in ``unbalanced``).
-        near_steps: Steps ``1..near_steps`` of each horizon use ``near_sole_size`` for
-            the rectangle contacts (0: off).
+        near_steps: Steps ``0..near_steps`` of each horizon (the measured state's and the
+            next ``near_steps``) use ``near_sole_size`` for the rectangle contacts (0: off).
         near_sole_size: ``(length, width)`` of the feet over those steps, in [m] (at most
             the real soles').
         free_intermediate_end_velocity: Leave the velocity free at the end of a horizon

@@ -154,7 +154,7 @@ class WholeBodyIk:
         root = model.body(int(model.jnt_bodyid[0])).name
         self.base_task = mink.FrameTask(root, "body", position_cost=1e3, orientation_cost=1e3,
                                         gain=1.0)
-        self._limb_kind: dict[str, tuple[bool, bool]] = {}
+        self._limb_kind: dict[str, tuple[bool, float]] = {}
         self._torso_yaw: float | None = None  # the yaw of the torso task's current target
         self.posture_task.set_target(np.array(posture, dtype=float))
         self.limits: list[mink.Limit] = [mink.ConfigurationLimit(model)]
@@ -190,13 +190,13 @@ class WholeBodyIk:
                 continue
             is_foot = "sole" in name
             swing_cost = o.swing_foot_position_cost
-            swinging = is_foot and not target.in_contact and swing_cost is not None
-            kind = (is_foot, swinging)
+            foot_cost = (swing_cost if is_foot and not target.in_contact
+                         and swing_cost is not None else o.foot_position_cost)
+            kind = (is_foot, foot_cost)
             if self._limb_kind.get(name) != kind:  # set costs only when they change
                 self._limb_kind[name] = kind
                 if is_foot:
-                    task.set_position_cost(swing_cost if swinging and swing_cost is not None
-                                           else o.foot_position_cost)
+                    task.set_position_cost(foot_cost)
                     task.set_orientation_cost(o.foot_orientation_cost)
                 else:
                     task.set_position_cost(o.hand_position_cost)

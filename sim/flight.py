@@ -9,6 +9,8 @@ the landing's height profile after a measured touchdown
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from mcwalk.controller.contact_plan import ContactPlan, FloatArray
@@ -25,7 +27,11 @@ def plan_in_flight(contact_plan: ContactPlan, duration: float, t: float) -> bool
 
 def flight_intervals(contact_plan: ContactPlan, duration: float,
                      step: float) -> list[tuple[float, float]]:
-    """The planned flights ``(start, end)``, in [s], sampled every ``step`` [s]."""
+    """The planned flights ``[start, end)``, in [s], sampled every ``step`` [s].
+
+    ``end`` is the first sample with a foot active again (``inf`` for a plan that ends in
+    the air: past its end a plan keeps its last state).
+    """
     intervals: list[tuple[float, float]] = []
     start: float | None = None
     for k in range(int(round(duration / step)) + 1):
@@ -35,6 +41,8 @@ def flight_intervals(contact_plan: ContactPlan, duration: float,
         elif not free and start is not None:
             intervals.append((start, k * step))
             start = None
+    if start is not None:
+        intervals.append((start, math.inf))
     return intervals
 
 

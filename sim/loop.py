@@ -29,7 +29,7 @@ from mcwalk.controller.trajectory import ComSample, sample_plan
 from mcwalk.controller.wbik import IkTargets, WholeBodyIk
 from mcwalk.errors import InputError, SolverError
 from mcwalk.sim.fall import FallDetector
-from mcwalk.sim.flight import ballistic_reference, flight_intervals, landing_height, plan_in_flight
+from mcwalk.sim.flight import ballistic_reference, flight_intervals, landing_height
 from mcwalk.sim.loop_options import LoopOptions, loop_options_for
 
 #: The shortest loss of all foot contacts taken as a flight by the landing logic, in [s].
@@ -234,8 +234,11 @@ class ClosedLoop:
     # ------------------------------------------------------------------ control
 
     def in_flight(self, t: float) -> bool:
-        """Whether the contact plan has no foot active at ``t`` (a jump's flight)."""
-        return plan_in_flight(self.scenario.contact_plan, self.scenario.duration, t)
+        """Whether the contact plan has no foot active at ``t`` (a jump's flight).
+
+        From :attr:`flight_intervals`, sampled on the physics steps where the loop runs.
+        """
+        return any(start <= t < end for start, end in self.flight_intervals)
 
     def _ballistic_reference(self, t: float) -> ComSample | None:
         """The reference from the plan's ballistic arc around a flight (or ``None``)."""
@@ -319,18 +322,8 @@ class ClosedLoop:
             ref = replace(ref, position=np.array([ref.position[0], ref.position[1], z]),
                           velocity=np.array([ref.velocity[0], ref.velocity[1], vz]))
             self.reference = ref
+        limbs = self._limb_targets(t, in_flight=mode == "flight")
         if mode == "flight":
-            self._foot_yaw.clear()  # airborne: each foot latches again when it lands
-            self._swing_yaw_offset.clear()
-            limbs = {}
-            for contact in self.scenario.contact_plan.contacts:
-                limb = self.limbs.target(contact, t)
-                if limb is not None and contact.kind == "rectangle":
-                    position = limb.position.copy()
-                    position[2] = max(position[2],
-                                      self.com[2] - self.options.flight_com_height)
-                    limb = replace(limb, position=position)
-                limbs[self.names.CONTACT_SITE_OF[contact.name]] = limb
             self.com_target = ref.position.copy()
             return IkTargets(com=self.com_target, limbs=limbs, torso_yaw=0.0,
                              track_com=False, anchor_full=True)
@@ -347,18 +340,35 @@ class ClosedLoop:
         target[:2] -= self.options.k_dcm * (xi - xi_ref)[:2]
         if self.options.stance_max_height is not None:
             target[2] = min(target[2], support + self.options.stance_max_height)
-        limbs = {}
+        self.com_target = target
+        return IkTargets(com=target, limbs=limbs, torso_yaw=0.0)
+
+    def _limb_targets(self, t: float, in_flight: bool) -> dict[str, LimbTarget | None]:
+        """Every contact site's target at ``t``.
+
+        The limb trajectories; then in flight the feet held ``flight_com_height`` below the
+        measured CoM, else the latched foot yaw (``foot_yaw_latch_force``); and the hands'
+        speed limit (``hand_max_speed``).
+        """
+        o = self.options
+        if in_flight:  # airborne: each foot latches its yaw again when it lands
+            self._foot_yaw.clear()
+            self._swing_yaw_offset.clear()
+        limbs: dict[str, LimbTarget | None] = {}
         for contact in self.scenario.contact_plan.contacts:
             site = self.names.CONTACT_SITE_OF[contact.name]
             limb = self.limbs.target(contact, t)
-            if limb is not None and contact.kind == "rectangle" \
-                    and self.options.foot_yaw_latch_force is not None:
-                limb = self._latch_foot_yaw(contact.name, limb)
-            if contact.kind == "point" and self.options.hand_max_speed > 0.0:
+            if limb is not None and contact.kind == "rectangle":
+                if in_flight:
+                    position = limb.position.copy()
+                    position[2] = max(position[2], self.com[2] - o.flight_com_height)
+                    limb = replace(limb, position=position)
+                elif o.foot_yaw_latch_force is not None:
+                    limb = self._latch_foot_yaw(contact.name, limb)
+            if contact.kind == "point" and o.hand_max_speed > 0.0:
                 limb = self._rate_limited(site, limb)
             limbs[site] = limb
-        self.com_target = target
-        return IkTargets(com=target, limbs=limbs, torso_yaw=0.0)
+        return limbs
 
     def _latch_foot_yaw(self, name: str, limb: LimbTarget) -> LimbTarget:
         """A landed foot's target keeps the yaw it landed with.
@@ -412,7 +422,7 @@ class ClosedLoop:
         norm = float(np.linalg.norm(step))
         position = limb.position.copy() if norm <= reach else previous + step * (reach / norm)
         self._hand_cmd[site] = position
-        return LimbTarget(position, limb.rotation, limb.in_contact, limb.swing_phase)
+        return replace(limb, position=position)
 
     def mpc_tick(self) -> MpcUpdate:
         """Solve the MPC from the measured CoM."""

@@ -46,3 +46,13 @@ def test_landing_decelerates_to_rest_and_stays() -> None:
     assert v_stop == pytest.approx(0.0, abs=1e-12)
     assert landing_height(touchdown, 15.0, 3.0) == pytest.approx((z_stop, 0.0))
     assert landing_height((2.0, 0.6, 0.2), 15.0, 2.5) == (0.6, 0.0)  # not falling: hold
+
+
+def test_a_plan_that_ends_in_the_air_has_an_open_flight() -> None:
+    from dataclasses import replace
+
+    sc = load_run_scenario("jump")
+    plan = sc.contact_plan
+    cut = replace(plan, contacts=tuple(replace(c, phases=c.phases[:1]) for c in plan.contacts))
+    (start, end), = flight_intervals(cut, sc.duration, 0.002)
+    assert start == pytest.approx(2.0, abs=1e-9) and end == np.inf
