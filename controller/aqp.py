@@ -50,6 +50,10 @@ class AqpOptions:
         polish: Let OSQP polish its solution (one extra KKT solve, much more accurate).
         feasibility_tolerance: A plan is feasible when the oracle residual is below this
             fraction of ``M |g|`` at every step.
+        stop_tolerance: Stop before ``num_qps`` once an alternation (an alpha-step and an
+            x-step) lowers the x-step's objective ``J1`` by less than this fraction of it
+            (``None``: always ``num_qps`` subproblems, as the paper). In the MPC the warm
+            start is the previous plan shifted, often already near a fixed point.
     """
 
     num_qps: int = 4
@@ -57,10 +61,13 @@ class AqpOptions:
     max_iter: int = 10000
     polish: bool = True
     feasibility_tolerance: float = 0.01
+    stop_tolerance: float | None = None
 
     def __post_init__(self) -> None:
         if self.num_qps < 1:
             raise InputError(f"aqp option num_qps must be >= 1, got {self.num_qps}")
+        if self.stop_tolerance is not None and not self.stop_tolerance > 0.0:
+            raise InputError(f"aqp option stop_tolerance must be > 0, got {self.stop_tolerance}")
         if not 0.0 < self.eps < 1.0:
             raise InputError(f"aqp option eps must be in (0, 1), got {self.eps}")
 
@@ -179,7 +186,11 @@ class AqpPlanner:
         history: list[float] = []
         iterations = 0
         alpha = np.zeros((k + 1, horizon.contacts.num_points))
+        tol = self.options.stop_tolerance
+        previous_j1 = np.inf
+        solves = 0
         for q in range(self.options.num_qps):
+            solves += 1
             if q % 2 == 0:
                 alpha, residual = alpha_step(horizon, com)
                 history.append(float(residual @ residual))
@@ -187,6 +198,9 @@ class AqpPlanner:
                 com, iters, j1 = xstep.solve(horizon, alpha, com)
                 iterations += iters
                 history.append(j1)
+                if tol is not None and previous_j1 - j1 <= tol * abs(j1):
+                    break
+                previous_j1 = j1
         acc = np.empty((k + 1, 3))
         acc[:k] = accelerations(com, horizon.com_velocity, horizon.dt)
         acc[k] = acc[k - 1]  # no acceleration at t_K in (7): repeat, flagged in acc_defined
@@ -195,7 +209,7 @@ class AqpPlanner:
         vel[1:] = (com[1:] - com[:-1]) / horizon.dt
         # The multipliers that go with the returned trajectory: one more alpha-step (about
         # 50 us). Its per-step residual is the balance residual of (5) at the solution.
-        if self.options.num_qps % 2 == 0:  # the last subproblem was an x-step
+        if solves % 2 == 0:  # the last subproblem was an x-step
             alpha, residual = alpha_step(horizon, com)
         weight = horizon.mass * float(np.linalg.norm(horizon.gravity))
         worst = float(residual.max())
@@ -205,7 +219,7 @@ class AqpPlanner:
             planner=self.name,
             status="solved",
             feasible=feasible,
-            qp_solves=self.options.num_qps,
+            qp_solves=solves,
             iterations=iterations,
             solve_ms=(time.perf_counter() - start) * 1e3,
             objective_history=tuple(history),

@@ -597,6 +597,7 @@ class ClosedLoop:
                     "max": float(v.max())}
 
         sim_time = self.t
+        accepted = [u.plan.stats.qp_solves for u in self.mpc.updates if u.ok]
         return {
             "scenario": self.scenario.name,
             "planner": self.planner_name,
@@ -611,6 +612,8 @@ class ClosedLoop:
             "mpc_unbalanced": self.mpc.unbalanced,
             "mpc_overruns": self.mpc.overruns,
             "mpc_solve_ms": pct(m.mpc_ms),
+            # Convex subproblems per accepted tick (AQP's QPs, FPP-SCA's successions), mean.
+            "mpc_subproblems_mean": float(np.mean(accepted)) if accepted else 0.0,
             "ik_solve_ms": pct(m.ik_ms),
             "com_tracking_rmse_m": float(np.sqrt(np.mean(np.square(m.com_errors))))
             if m.com_errors else 0.0,

@@ -137,6 +137,30 @@ def test_warm_start_from_the_solution_converges_at_once(horizons: dict[str, Hori
     np.testing.assert_allclose(again.com, first.com, atol=1e-4)
 
 
+def test_stop_tolerance_ends_the_alternation_early(horizons: dict[str, Horizon]) -> None:
+    # Once an alternation lowers J1 by less than the tolerance the planner stops; the plan
+    # is then the one 40 QPs give, to the precision of the stop.
+    h = horizons["walk"]
+    full = _solve(h, num_qps=40)
+    early = _solve(h, num_qps=40, stop_tolerance=1e-3)
+    assert early.stats.qp_solves < 40 and early.stats.qp_solves % 2 == 0
+    assert len(early.stats.objective_history) == early.stats.qp_solves
+    np.testing.assert_allclose(early.com, full.com, atol=1e-4)
+    assert early.stats.feasible
+    xsteps = early.stats.objective_history[1::2]
+    assert xsteps[-2] - xsteps[-1] <= 1e-3 * xsteps[-1]  # it stopped for the stated reason
+    assert all(a - b > 1e-3 * b for a, b in zip(xsteps[:-2], xsteps[1:-1], strict=True))
+    # The multipliers returned go with the returned trajectory, as without early stop.
+    assert early.alpha is not None and (early.alpha >= 0).all()
+
+
+def test_stop_tolerance_must_be_positive() -> None:
+    from mcwalk.errors import InputError
+
+    with pytest.raises(InputError, match="stop_tolerance"):
+        AqpOptions(stop_tolerance=0.0)
+
+
 def test_options_reject_unknown_keys() -> None:
     from mcwalk.errors import InputError
 
