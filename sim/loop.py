@@ -116,6 +116,11 @@ class ClosedLoop:
         if o.disturbance is not None:
             o.disturbance.configure(self)
         self.n_ik = max(1, int(round(o.ik_period / self.model.opt.timestep)))
+        if abs(self.n_ik * self.model.opt.timestep - o.ik_period) > 1e-9:
+            # Else the IK would run every n_ik steps while the velocity filter, dL/dt and
+            # the hands' rate limit assumed ik_period.
+            raise InputError(f"ik_period {o.ik_period} s is not a multiple of the physics "
+                             f"time step {self.model.opt.timestep} s")
         self.n_mpc = int(round(scenario.dt / self.model.opt.timestep))
         if abs(self.n_mpc * self.model.opt.timestep - scenario.dt) > 1e-9:
             raise InputError(f"scenario dt {scenario.dt} s is not a multiple of the physics "

@@ -37,9 +37,30 @@ TARGET_NS = {("ds", "lateral"): 15.0, ("ss", "lateral"): 5.0,
 
 #: Columns of the table, in order (a task's tags come first, see :class:`SweepTask`).
 COLUMNS = ("scenario", "planner", "seed", "condition", "direction", "phase", "moment",
-           "push_time_s", "impulse_ns", "disturbance", "fell", "fall_reason", "sim_time_s",
-           "wall_time_s", "com_tracking_rmse_m", "final_com_error_m", "final_foot_error_m",
-           "peak_torque_ratio", "mpc_failures", "error")
+           "push_time_s", "impulse_ns", "disturbance", "loop_settings", "fell", "fall_reason",
+           "sim_time_s", "wall_time_s", "com_tracking_rmse_m", "final_com_error_m",
+           "final_foot_error_m", "max_torso_yaw_deg", "targets_met", "peak_torque_ratio",
+           "mpc_failures", "error")
+
+#: The closed-loop targets of a run (issue 5): no fall, and at most these.
+MAX_TORSO_YAW_DEG = 10.0
+MAX_FINAL_COM_ERROR_M = 0.05
+MAX_FINAL_FOOT_ERROR_M = 0.02
+
+#: The neighbouring loop settings of a run's, as factors of its values: how fragile a run
+#: is (``mcwalk sweep --neighbours``). ``ik_period`` x1.5 is the next multiple of the
+#: 2 ms physics step above the default 4 ms.
+NEIGHBOURS: tuple[tuple[str, float], ...] = (
+    ("k_dcm", 0.9), ("k_dcm", 1.1), ("velocity_filter_tau", 0.6),
+    ("velocity_filter_tau", 1.6), ("ik_period", 1.5))
+
+
+def meets_targets(summary: dict[str, Any]) -> bool:
+    """Whether a run's summary meets the closed-loop targets (see the constants above)."""
+    return (not summary["fell"]
+            and summary["max_torso_yaw_deg"] <= MAX_TORSO_YAW_DEG
+            and summary["final_com_error_m"] <= MAX_FINAL_COM_ERROR_M
+            and summary["final_foot_error_m"] <= MAX_FINAL_FOOT_ERROR_M)
 
 
 def push_axis(direction: str) -> str:
@@ -58,6 +79,8 @@ class SweepTask:
         disturbance: What is done to the run.
         settle_time: Time simulated after the scenario, in [s] (``None``: the default).
         tags: ``(column, value)`` pairs copied into the table (condition, direction...).
+        loop_settings: ``(setting, value)`` overrides of the scenario's loop settings (the
+            keys of ``mcwalk run --set``).
     """
 
     scenario: str
@@ -66,6 +89,7 @@ class SweepTask:
     disturbance: Disturbances = field(default_factory=Disturbances)
     settle_time: float | None = None
     tags: tuple[tuple[str, str], ...] = ()
+    loop_settings: tuple[tuple[str, Any], ...] = ()
 
 
 def run_task(task: SweepTask) -> dict[str, Any]:
@@ -79,11 +103,14 @@ def run_task(task: SweepTask) -> dict[str, Any]:
     from mcwalk.sim.loop_options import loop_options_for
 
     row: dict[str, Any] = {"scenario": task.scenario, "planner": task.planner,
-                           "seed": task.seed, "disturbance": task.disturbance.label()}
+                           "seed": task.seed, "disturbance": task.disturbance.label(),
+                           "loop_settings": " ".join(f"{k}={v}" for k, v in task.loop_settings)}
     row.update(dict(task.tags))
     try:
         scenario = load_run_scenario(task.scenario)
-        extra = {} if task.settle_time is None else {"settle_time": task.settle_time}
+        extra: dict[str, Any] = dict(task.loop_settings)
+        if task.settle_time is not None:
+            extra["settle_time"] = task.settle_time
         options = loop_options_for(scenario, task.planner, disturbance=task.disturbance,
                                    **extra)
         summary = ClosedLoop(scenario, task.planner, options, seed=task.seed).run()
@@ -91,8 +118,28 @@ def run_task(task: SweepTask) -> dict[str, Any]:
         row["error"] = f"{type(exc).__name__}: {exc}"
         return row
     row.update({key: summary[key] for key in COLUMNS if key in summary})
+    row["targets_met"] = meets_targets(summary)
     row["error"] = ""
     return row
+
+
+def neighbour_settings(scenario: str, planner: str,
+                       base: dict[str, Any] | None = None) -> list[tuple[tuple[str, Any], ...]]:
+    """The run's own loop settings (``()``) and its :data:`NEIGHBOURS`, as overrides.
+
+    ``base``: overrides applied to every run (``--set``), from which the neighbours are
+    taken.
+    """
+    from mcwalk.controller.scenario import load_run_scenario
+    from mcwalk.sim.loop_options import loop_options_for
+
+    base = dict(base or {})
+    options = loop_options_for(load_run_scenario(scenario), planner, **base)
+    out: list[tuple[tuple[str, Any], ...]] = [tuple(base.items())]
+    for key, factor in NEIGHBOURS:
+        value = round(float(getattr(options, key)) * factor, 9)
+        out.append(tuple({**base, key: value}.items()))
+    return out
 
 
 class Runner(Protocol):

@@ -1,12 +1,16 @@
 """The disturbance options of ``mcwalk run`` and the ``mcwalk sweep`` subcommand.
 
-``mcwalk sweep`` runs one of three grids over scenarios x planners x seeds, each run with
-the disturbance options given (the *base*, e.g. ``--mass-scale 1.1``) plus:
+``mcwalk sweep`` runs one of four grids over scenarios x planners x seeds, each run with
+the disturbance options given (the *base*, e.g. ``--mass-scale 1.1``) and the loop
+settings of ``--set KEY=VALUE`` plus:
 
 - ``--impulses 5,10,15``: a push of each impulse, direction and push moment;
 - ``--bisect``: the fall threshold on the impulse of each direction and push moment;
 - ``--mismatch-set``: the issue's mismatch conditions, each alone, then all together
   (:data:`MISMATCH_SET`);
+- ``--neighbours``: the run at its loop settings and at the 5 neighbouring ones of
+  :data:`~mcwalk.sim.sweep.NEIGHBOURS`, each row saying whether it meets every closed-loop
+  target (``targets_met``): how fragile a run is;
 - none of these: the base alone.
 
 Outputs in ``--out DIR``: ``runs.csv`` (every run, appended as it finishes),
@@ -48,6 +52,7 @@ from mcwalk.sim.sweep import (
     Table,
     bisect_thresholds,
     expand,
+    neighbour_settings,
     push_axis,
     run_tasks,
 )
@@ -156,6 +161,12 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="largest impulse tried, as a fraction of the capture-point bound")
     p.add_argument("--mismatch-set", action="store_true",
                    help="the issue's mismatch conditions, each alone then all together")
+    p.add_argument("--neighbours", action="store_true",
+                   help="each run at its loop settings and at 5 neighbouring ones (k_dcm "
+                        "x0.9, x1.1, velocity_filter_tau x0.6, x1.6, ik_period x1.5): how "
+                        "many meet every target")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a closed-loop setting in every run, as `mcwalk run --set`")
     p.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 for every run")
     p.add_argument("--all-seeds", action="store_true",
                    help="also repeat noise-free runs for every seed (they are deterministic)")
@@ -243,9 +254,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                              f"{', '.join(PLANNER_NAMES)}")
     if args.seeds < 1:
         raise InputError(f"--seeds: must be >= 1, got {args.seeds}")
-    modes = [m for m in ("impulses", "bisect", "mismatch_set") if getattr(args, m)]
+    from mcwalk.sim.cli import parse_loop_settings
+
+    modes = [m for m in ("impulses", "bisect", "mismatch_set", "neighbours")
+             if getattr(args, m)]
     if len(modes) > 1:
-        raise InputError("--impulses, --bisect and --mismatch-set exclude each other")
+        raise InputError("--impulses, --bisect, --mismatch-set and --neighbours exclude "
+                         "each other")
+    settings = parse_loop_settings(args.set)
     directions = expand([args.directions], "--directions")
     for d in directions:
         parse_direction(d, "--directions")
@@ -262,8 +278,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         if args.impulses or args.bisect else {}
 
     def task(scenario: str, planner: str, seed: int, disturbance: Disturbances,
+             loop_settings: tuple[tuple[str, Any], ...] = tuple(settings.items()),
              **tags: str) -> SweepTask:
-        return SweepTask(scenario, planner, seed, disturbance, settle, tuple(tags.items()))
+        return SweepTask(scenario, planner, seed, disturbance, settle, tuple(tags.items()),
+                         loop_settings)
 
     def seeds_of(d: Disturbances) -> list[int]:
         return seeds if args.all_seeds or any(d.com_noise) else seeds[:1]
@@ -311,6 +329,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                                                    push_time_s=f"{m.time_s:g}",
                                                    impulse_ns=f"{j:g}")
                                               for seed in seeds_of(dist)]
+                    elif args.neighbours:
+                        for i, over in enumerate(neighbour_settings(s, planner, settings)):
+                            label = "own settings" if i == 0 else "neighbour " + " ".join(
+                                f"{k}={v}" for k, v in over if k not in settings)
+                            tasks += [task(s, planner, seed, base, over, condition=label)
+                                      for seed in seeds_of(base)]
                     elif args.mismatch_set:
                         for name, mismatch in MISMATCH_SET.items():
                             dist = _combine(base, mismatch)
@@ -335,6 +359,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 errors=sum(bool(r.get("error")) for r in rows),
                 wall_time_s=time.perf_counter() - start)
     info["by_condition"] = _by_condition(rows)
+    if args.neighbours:
+        info["targets_by_run"] = _targets_by_run(rows)
     if args.json:
         print(json.dumps(info))
     else:
@@ -342,6 +368,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
               f"{info['wall_time_s']:.0f} s")
         for name, c in info["by_condition"].items():
             print(f"  {name}: {c['falls']} falls in {c['runs']} runs")
+        if args.neighbours:
+            for name, c in _targets_by_run(rows).items():
+                print(f"  {name}: {c['met']} of {c['runs']} settings meet every target, "
+                      f"{c['falls']} falls")
         for path in info["plots"]:
             print(f"  plot: {path}")
         print(f"table: {table.path}")
@@ -380,6 +410,18 @@ def _by_condition(rows: list[dict[str, Any]]) -> dict[str, dict[str, int]]:
         key = f"{row['scenario']} {row['planner']} {row.get('condition', '')}"
         c = out.setdefault(key, {"runs": 0, "falls": 0})
         c["runs"] += 1
+        c["falls"] += int(bool(row.get("fell")))
+    return out
+
+
+def _targets_by_run(rows: list[dict[str, Any]]) -> dict[str, dict[str, int]]:
+    """Per scenario and planner: runs, runs that meet every target, falls."""
+    out: dict[str, dict[str, int]] = {}
+    for row in rows:
+        c = out.setdefault(f"{row['scenario']} {row['planner']}",
+                           {"runs": 0, "met": 0, "falls": 0})
+        c["runs"] += 1
+        c["met"] += int(row.get("targets_met") is True)
         c["falls"] += int(bool(row.get("fell")))
     return out
 

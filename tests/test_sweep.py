@@ -147,3 +147,55 @@ def test_grid_table_counts_survivals_per_phase_and_impulse() -> None:
     table = grid_table(rows).splitlines()
     assert table[0] == "| planner | direction | phase | 5 N s | 10 N s |"
     assert table[2] == "| aqp | forward | ds2 | 2/3 | 0/3 |"
+
+
+# ------------------------------------------------------------------ neighbouring settings
+
+
+def test_meets_targets_checks_each_target() -> None:
+    from mcwalk.sim.sweep import meets_targets
+
+    good = {"fell": False, "max_torso_yaw_deg": 9.9, "final_com_error_m": 0.049,
+            "final_foot_error_m": 0.019}
+    assert meets_targets(good)
+    for key, bad in (("fell", True), ("max_torso_yaw_deg", 10.1),
+                     ("final_com_error_m", 0.051), ("final_foot_error_m", 0.021)):
+        assert not meets_targets({**good, key: bad}), key
+
+
+def test_neighbour_settings_scale_the_runs_own_values(stand: Path) -> None:
+    from mcwalk.sim.sweep import NEIGHBOURS, neighbour_settings
+
+    runs = neighbour_settings(str(stand), "aqp")
+    assert runs[0] == ()  # the run at its own settings first
+    assert [dict(r) for r in runs[1:]] == [
+        {"k_dcm": 0.9}, {"k_dcm": 1.1}, {"velocity_filter_tau": 0.03},
+        {"velocity_filter_tau": 0.08}, {"ik_period": 0.006}]
+    assert len(runs) == 1 + len(NEIGHBOURS)
+    # With --set, every run keeps the override and the neighbours are taken from it.
+    runs = neighbour_settings(str(stand), "aqp", {"k_dcm": 2.0})
+    assert dict(runs[0]) == {"k_dcm": 2.0}
+    assert dict(runs[1]) == {"k_dcm": 1.8} and dict(runs[3]) == {"k_dcm": 2.0,
+                                                                  "velocity_filter_tau": 0.03}
+
+
+def test_a_task_with_loop_settings_records_them_and_the_targets(stand: Path) -> None:
+    from mcwalk.sim.sweep import run_task
+
+    row = run_task(SweepTask(str(stand), "aqp", 0, Disturbances(), settle_time=0.2,
+                             loop_settings=(("k_dcm", 0.9), ("ik_period", 0.006))))
+    assert row["error"] == "" and row["loop_settings"] == "k_dcm=0.9 ik_period=0.006"
+    assert row["fell"] is False and row["targets_met"] is True
+    # An IK period the physics step does not divide is refused (it used to be rounded).
+    row = run_task(SweepTask(str(stand), "aqp", 0, Disturbances(), settle_time=0.2,
+                             loop_settings=(("ik_period", 0.005),)))
+    assert "not a multiple" in row["error"]
+
+
+def test_sweep_modes_exclude_each_other(capsys: pytest.CaptureFixture[str]) -> None:
+    from mcwalk.sim.cli import main
+
+    assert main(["sweep", "--neighbours", "--mismatch-set"]) == 2
+    assert "exclude each other" in capsys.readouterr().err
+    assert main(["sweep", "--neighbours", "--set", "k_dcmm=1"]) == 2
+    assert "unknown closed-loop setting 'k_dcmm'" in capsys.readouterr().err
