@@ -48,11 +48,11 @@ MAX_FINAL_COM_ERROR_M = 0.05
 MAX_FINAL_FOOT_ERROR_M = 0.02
 
 #: The neighbouring loop settings of a run's, as factors of its values: how fragile a run
-#: is (``mcwalk sweep --neighbours``). ``ik_period`` x1.5 is the next multiple of the
-#: 2 ms physics step above the default 4 ms.
+#: is (``mcwalk sweep --neighbours``). ``ik_period`` x0.5: the IK at every 2 ms physics
+#: step (500 Hz; the next multiple above 4 ms, 6 ms, would be below the issue's 200 Hz).
 NEIGHBOURS: tuple[tuple[str, float], ...] = (
     ("k_dcm", 0.9), ("k_dcm", 1.1), ("velocity_filter_tau", 0.6),
-    ("velocity_filter_tau", 1.6), ("ik_period", 1.5))
+    ("velocity_filter_tau", 1.6), ("ik_period", 0.5))
 
 
 def meets_targets(summary: dict[str, Any]) -> bool:

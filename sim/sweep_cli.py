@@ -163,7 +163,7 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="the issue's mismatch conditions, each alone then all together")
     p.add_argument("--neighbours", action="store_true",
                    help="each run at its loop settings and at 5 neighbouring ones (k_dcm "
-                        "x0.9, x1.1, velocity_filter_tau x0.6, x1.6, ik_period x1.5): how "
+                        "x0.9, x1.1, velocity_filter_tau x0.6, x1.6, ik_period x0.5): how "
                         "many meet every target")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a closed-loop setting in every run, as `mcwalk run --set`")

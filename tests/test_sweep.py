@@ -170,7 +170,7 @@ def test_neighbour_settings_scale_the_runs_own_values(stand: Path) -> None:
     assert runs[0] == ()  # the run at its own settings first
     assert [dict(r) for r in runs[1:]] == [
         {"k_dcm": 0.9}, {"k_dcm": 1.1}, {"velocity_filter_tau": 0.03},
-        {"velocity_filter_tau": 0.08}, {"ik_period": 0.006}]
+        {"velocity_filter_tau": 0.08}, {"ik_period": 0.002}]
     assert len(runs) == 1 + len(NEIGHBOURS)
     # With --set, every run keeps the override and the neighbours are taken from it.
     runs = neighbour_settings(str(stand), "aqp", {"k_dcm": 2.0})
@@ -183,8 +183,8 @@ def test_a_task_with_loop_settings_records_them_and_the_targets(stand: Path) -> 
     from mcwalk.sim.sweep import run_task
 
     row = run_task(SweepTask(str(stand), "aqp", 0, Disturbances(), settle_time=0.2,
-                             loop_settings=(("k_dcm", 0.9), ("ik_period", 0.006))))
-    assert row["error"] == "" and row["loop_settings"] == "k_dcm=0.9 ik_period=0.006"
+                             loop_settings=(("k_dcm", 0.9), ("ik_period", 0.002))))
+    assert row["error"] == "" and row["loop_settings"] == "k_dcm=0.9 ik_period=0.002"
     assert row["fell"] is False and row["targets_met"] is True
     # An IK period the physics step does not divide is refused (it used to be rounded).
     row = run_task(SweepTask(str(stand), "aqp", 0, Disturbances(), settle_time=0.2,
