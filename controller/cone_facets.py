@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numba import njit  # type: ignore[import-untyped]
 from numpy.typing import NDArray
 
 from mcwalk.controller.contact_plan import BoolArray, ContactSamples, FloatArray
@@ -80,7 +81,178 @@ def enumerate_facets(generators: FloatArray) -> ConeFacets:
 
 
 def enumerate_facets_batch(generators: FloatArray) -> list[ConeFacets]:
-    """:func:`enumerate_facets` for S cones of n generators each, vectorized over S.
+    """:func:`enumerate_facets` for S cones of n generators each (compiled).
+
+    See :func:`facet_pairs_batch`.
+
+    Args:
+        generators: The vectors ``w_j``, in [m], shape (S, n, 3).
+
+    Returns:
+        One :class:`ConeFacets` per cone.
+    """
+    count, a, b, rank, whole = facet_pairs_batch(generators)
+    out = []
+    for s in range(count.size):
+        pairs = np.column_stack([a[s, :count[s]], b[s, :count[s]]]).astype(np.int64)
+        out.append(ConeFacets(pairs=pairs.reshape(-1, 2), rank=int(rank[s]),
+                              whole_space=bool(whole[s])))
+    return out
+
+
+def facet_pairs_batch(generators: FloatArray) -> tuple[NDArray[np.int64], NDArray[np.int64],
+                                                        NDArray[np.int64], NDArray[np.int64],
+                                                        NDArray[np.bool_]]:
+    """The facets of S cones as arrays, compiled with Numba.
+
+    The algorithm of :func:`facet_pairs_reference`, about 30 x faster on the planner's 4-
+    and 8-generator cones; the same pairs in the same order (tested).
+
+    Args:
+        generators: The vectors ``w_j``, in [m], shape (S, n, 3).
+
+    Returns:
+        ``count`` (S,), the oriented pairs ``a``, ``b`` (S, n (n-1) / 2; the first
+        ``count[s]`` of row ``s`` are its facets, in the reference's order), ``rank`` (S,)
+        and ``whole_space`` (S,).
+    """
+    w = np.ascontiguousarray(generators, dtype=np.float64)
+    if w.ndim != 3 or w.shape[2] != 3:
+        raise ValueError(f"generators must have shape (S, n, 3), got {w.shape}")
+    return _facets_kernel(w, ANGLE_TOL)  # type: ignore[no-any-return]
+
+
+@njit(cache=True)  # type: ignore[untyped-decorator]
+def _facets_kernel(w, tol):  # type: ignore[no-untyped-def]  # pragma: no cover (compiled)
+    num_s, n = w.shape[0], w.shape[1]
+    num_p = n * (n - 1) // 2
+    count = np.zeros(num_s, dtype=np.int64)
+    out_a = np.zeros((num_s, max(num_p, 1)), dtype=np.int64)
+    out_b = np.zeros((num_s, max(num_p, 1)), dtype=np.int64)
+    ranks = np.zeros(num_s, dtype=np.int64)
+    whole = np.zeros(num_s, dtype=np.bool_)
+    if n < 3:
+        for s in range(num_s):
+            ranks[s] = min(n, 2)
+        return count, out_a, out_b, ranks, whole
+    ia = np.empty(num_p, dtype=np.int64)
+    ib = np.empty(num_p, dtype=np.int64)
+    p = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            ia[p] = i
+            ib[p] = j
+            p += 1
+    u = np.empty((n, 3))
+    end_ok = np.empty(n, dtype=np.bool_)
+    nrm = np.empty((num_p, 3))
+    pa = np.empty(num_p, dtype=np.int64)
+    pb = np.empty(num_p, dtype=np.int64)
+    support = np.empty(num_p, dtype=np.bool_)
+    extreme = np.empty(num_p, dtype=np.bool_)
+    lone = np.empty(num_p, dtype=np.bool_)
+    for s in range(num_s):
+        for j in range(n):
+            norm = np.sqrt(w[s, j, 0] ** 2 + w[s, j, 1] ** 2 + w[s, j, 2] ** 2)
+            d = max(norm, 1e-300)
+            for c in range(3):
+                u[j, c] = w[s, j, c] / d
+            repeated = False
+            for k in range(j):
+                dist = np.sqrt((u[j, 0] - u[k, 0]) ** 2 + (u[j, 1] - u[k, 1]) ** 2
+                               + (u[j, 2] - u[k, 2]) ** 2)
+                if dist <= 1e-9:
+                    repeated = True
+            end_ok[j] = norm > 1e-12 and not repeated
+        sv = np.linalg.svd(u, full_matrices=False)[1]
+        rank = 0
+        for v in sv:
+            if v > 1e-9:
+                rank += 1
+        ranks[s] = rank
+        any_support = False
+        for p in range(num_p):
+            a, b = ia[p], ib[p]
+            n0 = u[a, 1] * u[b, 2] - u[a, 2] * u[b, 1]
+            n1 = u[a, 2] * u[b, 0] - u[a, 0] * u[b, 2]
+            n2 = u[a, 0] * u[b, 1] - u[a, 1] * u[b, 0]
+            length = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+            ok = length > tol and end_ok[a] and end_ok[b]
+            d = max(length, 1e-300)
+            n0, n1, n2 = n0 / d, n1 / d, n2 / d
+            positive = True
+            negative = True
+            for j in range(n):
+                side = n0 * u[j, 0] + n1 * u[j, 1] + n2 * u[j, 2]
+                if side < -tol:
+                    positive = False
+                if side > tol:
+                    negative = False
+            negative = negative and not positive
+            support[p] = ok and (positive or negative) and rank >= 3
+            any_support = any_support or support[p]
+            if positive:
+                pa[p], pb[p] = a, b
+                nrm[p, 0], nrm[p, 1], nrm[p, 2] = n0, n1, n2
+            else:
+                pa[p], pb[p] = b, a
+                nrm[p, 0], nrm[p, 1], nrm[p, 2] = -n0, -n1, -n2
+        for p in range(num_p):
+            ext = support[p]
+            if ext:
+                a, b = pa[p], pb[p]
+                m0, m1, m2 = nrm[p, 0], nrm[p, 1], nrm[p, 2]
+                # cross(nrm, u_a) and cross(u_b, nrm)
+                c0 = m1 * u[a, 2] - m2 * u[a, 1]
+                c1 = m2 * u[a, 0] - m0 * u[a, 2]
+                c2 = m0 * u[a, 1] - m1 * u[a, 0]
+                e0 = u[b, 1] * m2 - u[b, 2] * m1
+                e1 = u[b, 2] * m0 - u[b, 0] * m2
+                e2 = u[b, 0] * m1 - u[b, 1] * m0
+                for j in range(n):
+                    in_plane = abs(m0 * u[j, 0] + m1 * u[j, 1] + m2 * u[j, 2]) <= tol
+                    if not in_plane:
+                        continue
+                    after_a = c0 * u[j, 0] + c1 * u[j, 1] + c2 * u[j, 2] >= -tol
+                    before_b = e0 * u[j, 0] + e1 * u[j, 1] + e2 * u[j, 2] >= -tol
+                    same_way = ((u[a, 0] + u[b, 0]) * u[j, 0] + (u[a, 1] + u[b, 1]) * u[j, 1]
+                                + (u[a, 2] + u[b, 2]) * u[j, 2]) >= 0.0
+                    if not (after_a and before_b and same_way):
+                        ext = False
+                        break
+            extreme[p] = ext
+        for p in range(num_p):
+            has_extreme = False
+            for q in range(num_p):
+                if extreme[q] and (nrm[p, 0] * nrm[q, 0] + nrm[p, 1] * nrm[q, 1]
+                                   + nrm[p, 2] * nrm[q, 2]) > 1.0 - 1e-9:
+                    has_extreme = True
+                    break
+            lone[p] = support[p] and not extreme[p] and not has_extreme
+        c = 0
+        for p in range(num_p):
+            chosen = extreme[p]
+            if not chosen and lone[p]:
+                earlier = False
+                for q in range(p):
+                    if lone[q] and (nrm[p, 0] * nrm[q, 0] + nrm[p, 1] * nrm[q, 1]
+                                    + nrm[p, 2] * nrm[q, 2]) > 1.0 - 1e-9:
+                        earlier = True
+                        break
+                chosen = not earlier
+            if chosen:
+                out_a[s, c] = pa[p]
+                out_b[s, c] = pb[p]
+                c += 1
+        count[s] = c
+        whole[s] = rank >= 3 and not any_support
+    return count, out_a, out_b, ranks, whole
+
+
+def facet_pairs_reference(generators: FloatArray) -> list[ConeFacets]:
+    """:func:`enumerate_facets` for S cones, vectorized over S with NumPy.
+
+    The readable statement of the algorithm, kept to test the compiled one against.
 
     Args:
         generators: The vectors ``w_j``, in [m], shape (S, n, 3).

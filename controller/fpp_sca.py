@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mcwalk.controller.balance import check_balance
-from mcwalk.controller.cone_facets import GeneratorChoice, cross3
+from mcwalk.controller.cone_facets import GeneratorChoice, cross3, facet_pairs_batch
 from mcwalk.controller.contact_plan import FloatArray
 from mcwalk.controller.fpp_sca_balance import (
     HorizonFacets,
@@ -67,6 +67,9 @@ class FppScaPlanner:
     def __init__(self, options: FppScaOptions | None = None) -> None:
         self.options = options or FppScaOptions()
         self._workspace = ClarabelWorkspace(dict(self.options.clarabel_settings or {}))
+        # Load the compiled facet enumeration now (about 0.3 s once per process, from
+        # Numba's cache) rather than inside the first timed solve.
+        facet_pairs_batch(np.array([[[1.0, 0.0, -1.0], [0.0, 1.0, -1.0], [-1.0, 0.0, -1.0]]]))
 
     def _weights(self) -> ProblemWeights:
         o = self.options

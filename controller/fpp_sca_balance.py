@@ -43,7 +43,7 @@ from mcwalk.controller.cone_facets import (
     GeneratorChoice,
     balance_generators,
     cross3,
-    enumerate_facets_batch,
+    facet_pairs_batch,
 )
 from mcwalk.controller.contact_plan import FloatArray
 from mcwalk.controller.horizon import Horizon
@@ -224,16 +224,22 @@ def horizon_facets(horizon: Horizon, positions: FloatArray,
     groups = horizon_generators(horizon, choice) if generators is None else generators
     steps, first, second = [], [], []
     for members in groups.values():
-        gens = np.stack([pts - positions[i] for i, pts in members])
-        for (i, pts), facets in zip(members, enumerate_facets_batch(gens), strict=True):
-            if facets.rank < 3:
-                raise InputError(
-                    f"fpp-sca: at step {i} (t = {horizon.times[i]:.3f} s) the active "
-                    f"contacts span a cone of dimension {facets.rank} < 3 seen from the "
-                    "CoM; the triple products (12) need a 3-D cone (add a contact)")
-            steps.append(np.full(facets.pairs.shape[0], i))
-            first.append(pts[facets.pairs[:, 0]])
-            second.append(pts[facets.pairs[:, 1]])
+        member_steps = np.array([i for i, _ in members], dtype=np.int64)
+        points = np.stack([pts for _, pts in members])  # (S, n, 3)
+        count, pair_a, pair_b, rank, _ = facet_pairs_batch(
+            points - positions[member_steps][:, None, :])
+        flat = np.flatnonzero(rank < 3)
+        if flat.size:
+            i = int(member_steps[flat[0]])
+            raise InputError(
+                f"fpp-sca: at step {i} (t = {horizon.times[i]:.3f} s) the active "
+                f"contacts span a cone of dimension {int(rank[flat[0]])} < 3 seen from the "
+                "CoM; the triple products (12) need a 3-D cone (add a contact)")
+        # Every cone's facets in order, the cones in their order (row-major nonzero).
+        s_idx, p_idx = np.nonzero(np.arange(pair_a.shape[1])[None, :] < count[:, None])
+        steps.append(member_steps[s_idx])
+        first.append(points[s_idx, pair_a[s_idx, p_idx]])
+        second.append(points[s_idx, pair_b[s_idx, p_idx]])
     if not steps:
         return HorizonFacets(step=np.zeros(0, dtype=np.int64), point_a=np.zeros((0, 3)),
                              point_b=np.zeros((0, 3)))

@@ -9,6 +9,8 @@ from scipy.optimize import nnls
 from mcwalk.controller.cone_facets import (
     balance_generators,
     enumerate_facets,
+    enumerate_facets_batch,
+    facet_pairs_reference,
     in_cone,
 )
 from mcwalk.controller.fpp_sca_balance import (
@@ -107,6 +109,30 @@ def test_facets_agree_with_nnls_membership_on_random_contact_sets() -> None:
             assert (margin > 0) == (residual < 1e-9), (points, v, margin, residual)
             assert in_cone(w, v, facets) == (margin > 0)
     assert checked > 2500 and 300 < inside < checked - 300  # both answers well sampled
+
+
+def test_compiled_facets_equal_the_numpy_statement() -> None:
+    # The same pairs in the same order, rank and whole-space flag, on random cones and on
+    # the degenerate ones the planner meets: coplanar feet (4 vertices in a facet plane),
+    # repeated directions, generators that positively span R^3, fewer than 3 generators.
+    rng = np.random.default_rng(3)
+    cases = []
+    for trial in range(1500):
+        n = int(rng.integers(1, 10))
+        w = rng.normal(size=(int(rng.integers(1, 5)), n, 3))
+        if trial % 3 == 0:
+            w[:, :, 2] = -0.6
+            w[:, :, :2] = np.round(w[:, :, :2] * 4) / 20
+        if trial % 7 == 0 and n >= 2:
+            w[:, 1] = 2.0 * w[:, 0]
+        cases.append(w)
+    kinds = {"whole": 0, "facets": 0, "rank<3": 0}
+    for w in cases:
+        for ref, fast in zip(facet_pairs_reference(w), enumerate_facets_batch(w), strict=True):
+            np.testing.assert_array_equal(fast.pairs, ref.pairs)
+            assert (fast.rank, fast.whole_space) == (ref.rank, ref.whole_space)
+            kinds["whole" if ref.whole_space else "rank<3" if ref.rank < 3 else "facets"] += 1
+    assert min(kinds.values()) > 50, kinds  # every kind well sampled
 
 
 def test_point_contacts_alone_are_rejected() -> None:
