@@ -162,94 +162,112 @@ def build_static_rows(horizon: Horizon, weights: ProblemWeights,
     k_steps = horizon.num_steps
     ad, bd = transition(horizon.dt)
     n_state = 9 * k_steps
-    rows: list[NDArray[Any]] = []
-    cols: list[NDArray[Any]] = []
-    vals: list[NDArray[Any]] = []
-    rhs: list[NDArray[Any]] = []
-
-    def add(r: Any, c: Any, v: Any) -> None:
-        rows.append(np.asarray(r, dtype=np.int64))
-        cols.append(np.asarray(c, dtype=np.int64))
-        vals.append(np.asarray(v, dtype=float))
-
     x0 = np.concatenate([horizon.com_position, horizon.com_velocity,
                          horizon.com_acceleration])
     ri, ci = np.nonzero(ad)
     rb, cb = np.nonzero(bd)
-    for i in range(k_steps):  # X_{i+1} - A_d X_i - B_d j_i = 0 (A_d X_0 when i = 0)
-        base = 9 * i
-        add(base + np.arange(9), base + np.arange(9), np.ones(9))
-        if i > 0:
-            add(base + ri, 9 * (i - 1) + ci, -ad[ri, ci])
-        add(base + rb, n_state + 3 * i + cb, -bd[rb, cb])
-        rhs.append(ad @ x0 if i == 0 else np.zeros(9))
+    # X_{i+1} - A_d X_i - B_d j_i = 0 (A_d X_0 on the right when i = 0): per step i, the
+    # identity, then -A_d (i > 0), then -B_d.
+    steps = np.arange(k_steps)[:, None]
+    eye = np.arange(9)
+    block_rows = [9 * steps + eye, 9 * steps[1:] + ri, 9 * steps + rb]
+    block_cols = [9 * steps + eye, 9 * (steps[1:] - 1) + ci, n_state + 3 * steps + cb]
+    block_vals = [np.ones((k_steps, 9)), np.broadcast_to(-ad[ri, ci], (k_steps - 1, ri.size)),
+                  np.broadcast_to(-bd[rb, cb], (k_steps, rb.size))]
+    first = [b[0] for b in block_rows[::2]], [b[0] for b in block_cols[::2]], \
+        [b[0] for b in block_vals[::2]]
+    rest_rows = np.concatenate([block_rows[0][1:], block_rows[1], block_rows[2][1:]], axis=1)
+    rest_cols = np.concatenate([block_cols[0][1:], block_cols[1], block_cols[2][1:]], axis=1)
+    rest_vals = np.concatenate([block_vals[0][1:], block_vals[1], block_vals[2][1:]], axis=1)
+    rows: list[NDArray[Any]] = [*first[0], rest_rows.ravel()]
+    cols: list[NDArray[Any]] = [*first[1], rest_cols.ravel()]
+    vals: list[NDArray[Any]] = [*first[2], rest_vals.ravel()]
+    rhs: list[NDArray[Any]] = [ad @ x0, np.zeros(9 * (k_steps - 1))]
     row = n_state
     flight: NDArray[np.bool_] = np.asarray(~horizon.contacts.active.any(axis=1), dtype=bool)
     g = np.asarray(horizon.gravity, dtype=float)
+    three = np.arange(3)
     for step in np.flatnonzero(flight[1:]) + 1:  # in flight (no contact): a_i = g
-        add(row + np.arange(3), state_column(int(step), 6) + np.arange(3), np.ones(3))
+        rows.append(row + three)
+        cols.append(state_column(int(step), 6) + three)
+        vals.append(np.ones(3))
         rhs.append(g.copy())
         row += 3
     if weights.terminal_hard:
-        add(row + np.arange(3), state_column(k_steps, 0) + np.arange(3), np.ones(3))
+        rows.append(row + three)
+        cols.append(state_column(k_steps, 0) + three)
+        vals.append(np.ones(3))
         rhs.append(np.asarray(horizon.com_final, dtype=float))
         row += 3
     if horizon.terminal_velocity_zero:
-        add(row + np.arange(3), state_column(k_steps, 3) + np.arange(3), np.ones(3))
+        rows.append(row + three)
+        cols.append(state_column(k_steps, 3) + three)
+        vals.append(np.ones(3))
         rhs.append(np.zeros(3))
         row += 3
-    eq = (np.concatenate(rows), np.concatenate(cols), np.concatenate(vals),
-          np.concatenate(rhs))
+    eq = (np.concatenate(rows).astype(np.int64), np.concatenate(cols).astype(np.int64),
+          np.concatenate(vals).astype(float), np.concatenate(rhs))
 
-    rows, cols, vals, rhs = [], [], [], []
-    acc_cols = np.array([state_column(i, 6 + k) for i in range(1, k_steps + 1)
-                         for k in range(3)])
+    # a <= a_max, then -a <= a_max, over the accelerations of steps 1..K.
+    acc_cols = (9 * steps + 6 + three).ravel()
     n_acc = acc_cols.size
-    add(np.arange(n_acc), acc_cols, np.ones(n_acc))  # a <= a_max
-    add(n_acc + np.arange(n_acc), acc_cols, -np.ones(n_acc))  # -a <= a_max
-    rhs.append(np.full(2 * n_acc, horizon.a_max))
+    rows = [np.arange(2 * n_acc)]
+    cols = [np.concatenate([acc_cols, acc_cols])]
+    vals = [np.concatenate([np.ones(n_acc), -np.ones(n_acc)])]
+    rhs = [np.full(2 * n_acc, horizon.a_max)]
     row = 2 * n_acc
+    # Per step 1..K: z_i <= z_hi (if bounded), then z_lo - z_i <= 0 (if bounded).
     z_lo, z_hi = horizon.height_bounds()
-    for i in range(1, k_steps + 1):
-        z_col = state_column(i, 2)
-        if np.isfinite(z_hi[i]):  # z_i <= top_i + h_max (and <= bottom_i + h_max_low)
-            add([row], [z_col], [1.0])
-            rhs.append(np.array([z_hi[i]]))
-            row += 1
-        if np.isfinite(z_lo[i]):  # top_i + h_min - z_i <= 0
-            add([row], [z_col], [-1.0])
-            rhs.append(np.array([-z_lo[i]]))
-            row += 1
+    bounded = np.column_stack([np.isfinite(z_hi[1:]), np.isfinite(z_lo[1:])]).ravel()
+    z_cols = np.repeat(9 * np.arange(k_steps) + 2, 2)[bounded]
+    rows.append(row + np.arange(z_cols.size))
+    cols.append(z_cols)
+    vals.append(np.tile([1.0, -1.0], k_steps)[bounded])
+    rhs.append(np.column_stack([z_hi[1:], -z_lo[1:]]).ravel()[bounded])
+    row += z_cols.size
 
     if clearance is not None:
+        # n_j . p_i >= max_c n_j . c + clearance, per step 1..K and active contact j (in
+        # the order of their indices), n_j the normal of j's first active point.
         contacts = horizon.contacts
-        for i in range(1, k_steps + 1):
-            for owner in np.unique(contacts.contact_of_point[contacts.active[i]]):
-                pts = (contacts.contact_of_point == owner) & contacts.active[i]
-                normal = contacts.normals[i, np.flatnonzero(pts)[0]]
-                add(np.full(3, row), state_column(i, 0) + np.arange(3), -normal)
-                height = float(np.max(contacts.points[i, pts] @ normal))
-                rhs.append(np.array([-(height + clearance)]))
-                row += 1
+        owner_of = contacts.contact_of_point
+        owners = np.unique(owner_of)
+        member = owner_of[None, :] == owners[:, None]  # (C, N)
+        act = contacts.active[1:, None, :] & member[None, :, :]  # (K, C, N)
+        on = act.any(axis=2)  # (K, C)
+        first_point = np.argmax(act, axis=2)  # (K, C)
+        normal = np.take_along_axis(contacts.normals[1:], first_point[:, :, None],
+                                    axis=1)  # (K, C, 3)
+        pts = contacts.points[1:]  # (K, N, 3)
+        dots = np.matmul(pts[:, None, :, :], normal[:, :, :, None])[..., 0]  # (K, C, N)
+        height = np.where(act, dots, -np.inf).max(axis=2)  # (K, C)
+        k_idx, c_idx = np.nonzero(on)
+        count = k_idx.size
+        rows.append(np.repeat(row + np.arange(count), 3))
+        cols.append((9 * k_idx[:, None] + three).ravel())
+        vals.append(-normal[k_idx, c_idx].ravel())
+        rhs.append(-(height[k_idx, c_idx] + clearance))
+        row += count
 
     ref = np.asarray(horizon.com_reference, dtype=float)
     p_diag = np.zeros(12 * k_steps)
     q_lin = np.zeros(12 * k_steps)
-    for i in range(1, k_steps + 1):
-        pc = state_column(i, 0) + np.arange(3)
-        p_diag[pc] = 2.0 * weights.q_tracking
-        q_lin[pc] = -2.0 * weights.q_tracking * ref[i]
+    pc = (9 * steps + three).ravel()
+    p_diag[pc] = 2.0 * weights.q_tracking
+    q_lin[pc] = (-2.0 * weights.q_tracking * ref[1:]).ravel()
     p_diag[n_state:] = 2.0 * weights.q_jerk
     constant = weights.q_tracking * float(np.sum(ref[1:] ** 2))
     if not weights.terminal_hard and weights.terminal_weight > 0.0:
-        pc = state_column(k_steps, 0) + np.arange(3)
+        pc = state_column(k_steps, 0) + three
         xf = np.asarray(horizon.com_final, dtype=float)
         p_diag[pc] += 2.0 * weights.terminal_weight
         q_lin[pc] += -2.0 * weights.terminal_weight * xf
         constant += weights.terminal_weight * float(xf @ xf)
     return StaticRows(*eq,  # type: ignore[arg-type]  # eq's index arrays are int64
-                      np.concatenate(rows), np.concatenate(cols), np.concatenate(vals),
-                      np.concatenate(rhs), p_diag, q_lin, constant, flight)
+                      np.concatenate(rows).astype(np.int64),
+                      np.concatenate(cols).astype(np.int64),
+                      np.concatenate(vals).astype(float), np.concatenate(rhs), p_diag, q_lin,
+                      constant, flight)
 
 
 def build_succession(static: StaticRows, weights: ProblemWeights, facet_step: NDArray[np.int64],
