@@ -24,7 +24,7 @@ the reach bound on ``z_i`` (K+1, free where no contact is active).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import osqp  # type: ignore[import-untyped]
@@ -74,6 +74,8 @@ class XStep:
         self._band_rows = np.array(rows)
         self._band_cols = np.array(cols)
         self._solver: osqp.OSQP | None = None
+        self._ext: Any = None  # the compiled solver inside self._solver (see solve)
+        self._infinity = np.inf
         self._dt: float | None = None
         self._warm: tuple[FloatArray, FloatArray] | None = None
 
@@ -169,21 +171,42 @@ class XStep:
             )
             self._setup_needed = False
             self._perm = np.lexsort((rows, cols))  # COO -> CSC order of p_mat.data
+            # The compiled solver behind osqp.OSQP (osqp 1.x): its update/solve calls
+            # skip the Python wrapper's per-call bookkeeping (derivative caches, a results
+            # namespace built from every info field), about 10 % of a K = 16 update. The
+            # wrapper's own calls are the fallback should the attribute go.
+            self._ext = getattr(self._solver, "_solver", None)
+            self._infinity = float(self._solver.constant("OSQP_INFTY"))
         else:
-            if self._bounds_changed:
-                self._solver.update(Px=p_data[self._perm], q=q, l=self._l, u=self._u)
-            else:  # the alternation's later x-steps share the horizon's bounds
-                self._solver.update(Px=p_data[self._perm], q=q)
+            px = p_data[self._perm]
+            if self._ext is None:
+                if self._bounds_changed:
+                    self._solver.update(Px=px, q=q, l=self._l, u=self._u)
+                else:  # the alternation's later x-steps share the horizon's bounds
+                    self._solver.update(Px=px, q=q)
+            else:  # what osqp.OSQP.update does, the bounds clipped to OSQP's infinity
+                if self._bounds_changed:
+                    self._ext.update_data_vec(q=q, l=np.maximum(self._l, -self._infinity),
+                                              u=np.minimum(self._u, self._infinity))
+                else:
+                    self._ext.update_data_vec(q=q, l=None, u=None)
+                self._ext.update_data_mat(P_x=px, P_i=None, A_x=None, A_i=None)
         self._bounds_changed = False
-        if self._solver is not None:
-            self._solver.warm_start(x=com_guess.T.ravel())
-        res = self._solver.solve(raise_error=False)  # the status is checked below
-        status = int(res.info.status_val)
+        guess = com_guess.T.ravel()
+        if self._ext is None:
+            self._solver.warm_start(x=guess)
+            res = self._solver.solve(raise_error=False)  # the status is checked below
+            info, x_out = res.info, res.x
+        else:
+            self._ext.warm_start(guess, None)
+            self._ext.solve()
+            info, x_out = self._ext.info, self._ext.solution.x
+        status = int(info.status_val)
         if status not in _ACCEPTED:
-            raise SolverError("osqp", str(res.info.status), "AQP x-step", problem=horizon,
-                              result=res)
-        x = np.asarray(res.x, dtype=float)
+            raise SolverError("osqp", str(info.status), "AQP x-step", problem=horizon,
+                              result=info)
+        x = np.asarray(x_out, dtype=float)
         if not np.isfinite(x).all():
-            raise SolverError("osqp", "non-finite solution", "AQP x-step", result=res)
-        j1 = horizon.mass**2 * (float(res.info.obj_val) + self._constant)
-        return x.reshape(3, n1).T.copy(), int(res.info.iter), max(j1, 0.0)
+            raise SolverError("osqp", "non-finite solution", "AQP x-step", result=info)
+        j1 = horizon.mass**2 * (float(info.obj_val) + self._constant)
+        return x.reshape(3, n1).T.copy(), int(info.iter), max(j1, 0.0)

@@ -154,6 +154,21 @@ def test_stop_tolerance_ends_the_alternation_early(horizons: dict[str, Horizon])
     assert early.alpha is not None and (early.alpha >= 0).all()
 
 
+def test_osqp_fast_path_equals_the_wrapper(horizons: dict[str, Horizon]) -> None:
+    # The x-step calls OSQP's compiled solver directly (skipping osqp.OSQP's per-call
+    # bookkeeping); its public wrapper is the fallback. Both give the same plan, bit for bit.
+    h = horizons["walk-hand"]
+    fast, slow = AqpPlanner(AqpOptions(num_qps=6)), AqpPlanner(AqpOptions(num_qps=6))
+    fast.solve(h)
+    slow.solve(h)
+    assert all(x._ext is not None for x in fast._xsteps.values())
+    for xstep in slow._xsteps.values():
+        xstep._ext = None  # as if osqp.OSQP had no compiled solver attribute
+    a, b = fast.solve(h), slow.solve(h)
+    np.testing.assert_array_equal(a.com, b.com)
+    assert a.stats.objective_history == b.stats.objective_history
+
+
 def test_stop_tolerance_must_be_positive() -> None:
     from mcwalk.errors import InputError
 
