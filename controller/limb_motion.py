@@ -52,6 +52,48 @@ def _pitch(angle: float) -> FloatArray:
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
+def toe_off_pose(position: FloatArray, rotation: FloatArray, pitch: float,
+                 pivot: float) -> tuple[FloatArray, FloatArray]:
+    """The sole's pose with its heel lifted by ``pitch`` about its toe edge.
+
+    Args:
+        position: The flat sole's site (the centre of the sole), in [m].
+        rotation: The flat sole's ``rotation_site_to_world``.
+        pitch: Heel-up (toe-down) rotation about the sole's y axis, in [rad].
+        pivot: Distance from the site to the toe edge along the sole's x axis, in [m].
+
+    Returns:
+        The site's position and rotation; the toe edge ``position + pivot x`` stays put.
+    """
+    toe = np.asarray(position, dtype=float) + pivot * rotation[:, 0]
+    pitched = rotation @ _pitch(pitch)
+    return toe - pivot * pitched[:, 0], pitched
+
+
+def toe_off_phases(plan: ContactPlan, min_lead: float) -> frozenset[tuple[str, int]]:
+    """The foot phases that end with a toe-off: ``(contact name, phase index)``.
+
+    A phase of a rectangle contact qualifies when it is followed by another placement of
+    the same contact and, at its end, another rectangle contact is active with its
+    placement at least ``min_lead`` ahead along this foot's x axis (the rear foot of a
+    double support, which must let the CoM move over the front one before it leaves).
+    """
+    out: set[tuple[str, int]] = set()
+    for i, contact in enumerate(plan.contacts):
+        if contact.kind != "rectangle":
+            continue
+        for j, phase in enumerate(contact.phases[:-1]):
+            t = phase.end - 10.0 * TIME_EPS
+            for k, other in enumerate(plan.contacts):
+                if k == i or other.kind != "rectangle":
+                    continue
+                front = other.active_phase(t, plan.duration)
+                if front is not None and (
+                        (front.position - phase.position) @ phase.rotation[:, 0] >= min_lead):
+                    out.add((contact.name, j))
+    return frozenset(out)
+
+
 @dataclass(frozen=True)
 class LimbTarget:
     """Where a limb's contact frame should be.
@@ -89,6 +131,17 @@ class LimbMotionOptions:
             ankle's dorsiflexion limit (0.52 rad) lets a foot rise only about 5 cm under
             the hip (pelvis at ``half_sitting``); heel up by 0.3 rad, 14 cm; further
             forward the flat foot reaches higher again (10 cm ahead: 14 cm up).
+        toe_off_time: If > 0, a foot that is the rear foot of a double support (see
+            :func:`toe_off_phases`) lifts its heel about its toe edge during the last
+            ``toe_off_time`` of its phase, in [s], while still in contact: the pitch goes
+            from 0 to ``toe_off_pitch`` (minimum jerk), and the swing that follows starts
+            from that pose, the pitch and the offset of the site blended out over its rise
+            (``rise_end``). 0 (default): no toe-off.
+        toe_off_pitch: The heel lift reached at the end of the toe-off, in [rad].
+        toe_off_pivot: Distance from the sole site to the toe edge, in [m] (the real sole:
+            half of its 0.283 m length).
+        toe_off_min_lead: How far ahead the other foot's placement must be for a toe-off,
+            in [m].
     """
 
     lift_height: float = 0.05
@@ -101,6 +154,10 @@ class LimbMotionOptions:
     xy_end: float = 0.7
     descent_start: float = 0.7
     swing_pitch: float = 0.0
+    toe_off_time: float = 0.0
+    toe_off_pitch: float = 0.0
+    toe_off_pivot: float = 0.1415
+    toe_off_min_lead: float = 0.1
 
     def __post_init__(self) -> None:
         if not (0.0 < self.rise_end <= self.descent_start < 1.0
@@ -110,6 +167,8 @@ class LimbMotionOptions:
                 f"0 <= xy_start < xy_end <= 1, got rise_end={self.rise_end}, "
                 f"descent_start={self.descent_start}, xy_start={self.xy_start}, "
                 f"xy_end={self.xy_end}")
+        if self.toe_off_time < 0.0:
+            raise InputError(f"limb motion: toe_off_time must be >= 0, got {self.toe_off_time}")
 
 
 class LimbMotion:
@@ -122,19 +181,40 @@ class LimbMotion:
 
     def __init__(self, plan: ContactPlan, options: LimbMotionOptions | None = None) -> None:
         self.plan = plan
-        self.options = options or LimbMotionOptions()
+        self.options = o = options or LimbMotionOptions()
+        self._toe_off: frozenset[tuple[str, int]] = (
+            toe_off_phases(plan, o.toe_off_min_lead) if o.toe_off_time > 0.0 else frozenset())
 
-    def target(self, contact: Contact, t: float) -> LimbTarget | None:
-        """The target of ``contact`` at time ``t`` (``None``: no task, e.g. a free hand)."""
+    def target(self, contact: Contact, t: float,
+               toe_off_scale: float = 1.0) -> LimbTarget | None:
+        """The target of ``contact`` at time ``t`` (``None``: no task, e.g. a free hand).
+
+        ``toe_off_scale`` scales the heel lift of a foot in its toe-off (in [0, 1]).
+        """
         if contact.kind == "rectangle":
-            return self._foot(contact, t)
+            return self._foot(contact, t, toe_off_scale)
         return self._hand(contact, t)
 
-    def _foot(self, contact: Contact, t: float) -> LimbTarget:
+    def toe_off_pitch(self, contact: Contact, phase: Phase, t: float) -> float:
+        """The heel lift of ``contact`` in ``phase`` at ``t``, in [rad] (0: none)."""
+        o = self.options
+        if not self._toe_off:
+            return 0.0
+        index = next(i for i, p in enumerate(contact.phases) if p is phase)
+        if (contact.name, index) not in self._toe_off:
+            return 0.0
+        return o.toe_off_pitch * smoothstep((t - phase.end + o.toe_off_time) / o.toe_off_time)
+
+    def _foot(self, contact: Contact, t: float, toe_off_scale: float = 1.0) -> LimbTarget:
         duration = self.plan.duration
         active = contact.active_phase(min(t, duration), duration)
         if active is not None:
-            return LimbTarget(active.position.copy(), active.rotation, True)
+            pitch = self.toe_off_pitch(contact, active, t) * toe_off_scale
+            if pitch == 0.0:
+                return LimbTarget(active.position.copy(), active.rotation, True)
+            position, rotation = toe_off_pose(active.position, active.rotation, pitch,
+                                              self.options.toe_off_pivot)
+            return LimbTarget(position, rotation, True)
         before = [p for p in contact.phases if p.end <= t + TIME_EPS]
         after = [p for p in contact.phases if p.start >= t - TIME_EPS]
         if not before or not after:
@@ -143,10 +223,17 @@ class LimbMotion:
         a, b = before[-1], after[0]
         s = (t - a.end) / max(b.start - a.end, 1e-9)
         rotation = self._swing_rotation(a, b, s)
-        if self.options.swing_pitch != 0.0:
-            rotation = rotation @ _pitch(self.options.swing_pitch * self._pitch_weight(s))
-        return LimbTarget(self._swing_position(a, b, s), rotation,
-                          False, swing_phase=float(np.clip(s, 0.0, 1.0)))
+        position = self._swing_position(a, b, s)
+        pitch = self.options.swing_pitch * self._pitch_weight(s)
+        toe = self.toe_off_pitch(contact, a, a.end)
+        if toe != 0.0:  # start from the toe-off's pose, blended out over the rise
+            fade = 1.0 - smoothstep(s / self.options.rise_end)
+            lifted, _ = toe_off_pose(a.position, a.rotation, toe, self.options.toe_off_pivot)
+            position = position + fade * (lifted - a.position)
+            pitch += fade * toe
+        if pitch != 0.0:
+            rotation = rotation @ _pitch(pitch)
+        return LimbTarget(position, rotation, False, swing_phase=float(np.clip(s, 0.0, 1.0)))
 
     def _pitch_weight(self, s: float) -> float:
         """0 -> 1 over the rise, back to 0 from ``rise_end`` to halfway across."""

@@ -19,7 +19,7 @@ from typing import Any, Protocol
 import mujoco
 import numpy as np
 
-from mcwalk.controller.contact_plan import rotation_from_normal
+from mcwalk.controller.contact_plan import Contact, rotation_from_normal
 from mcwalk.controller.limb_motion import LimbMotion, LimbTarget, smoothstep
 from mcwalk.controller.mpc import MpcOptions, MpcUpdate, RecedingHorizonMpc
 from mcwalk.controller.plan import Plan
@@ -357,7 +357,7 @@ class ClosedLoop:
         limbs: dict[str, LimbTarget | None] = {}
         for contact in self.scenario.contact_plan.contacts:
             site = self.names.CONTACT_SITE_OF[contact.name]
-            limb = self.limbs.target(contact, t)
+            limb = self.limbs.target(contact, t, self._toe_off_gate(contact, t))
             if limb is not None and contact.kind == "rectangle":
                 if in_flight:
                     position = limb.position.copy()
@@ -405,6 +405,24 @@ class ClosedLoop:
             self._foot_yaw[name] = float(np.arctan2(site[3], site[0]))
         return replace(limb, rotation=rotation_from_normal(limb.rotation[:, 2],
                                                            self._foot_yaw[name]))
+
+    def _toe_off_gate(self, contact: Contact, t: float) -> float:
+        """The fraction of a foot's planned heel lift allowed now (``toe_off_com_margin``).
+
+        1 once the measured CoM is ahead of the foot's toe edge (along the foot's x axis),
+        0 while it is ``toe_off_com_margin`` or more behind it, minimum jerk in between:
+        a heel lifted while the CoM is behind the toe leaves the CoM behind the support.
+        """
+        margin = self.options.toe_off_com_margin
+        if margin is None or contact.kind != "rectangle":
+            return 1.0
+        phase = contact.active_phase(min(t, self.scenario.duration), self.scenario.duration)
+        if phase is None:
+            return 1.0
+        axis = phase.rotation[:, 0]
+        toe = phase.position + self.limbs.options.toe_off_pivot * axis
+        ahead = float((self.com - toe) @ axis)
+        return smoothstep(1.0 + ahead / margin)
 
     def _rate_limited(self, site: str, limb: LimbTarget | None) -> LimbTarget | None:
         """``limb`` moved from the previous target at most ``hand_max_speed``.

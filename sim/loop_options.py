@@ -96,6 +96,11 @@ class LoopOptions:
             Off by default: at 50 N it made the undisturbed ``walk`` with AQP a little
             better (torso yaw 7.1 -> 6.6 deg, worst foot 1.2 -> 0.8 cm) but 4 pushes of
             the robustness campaign that AQP survives without it made the robot fall.
+        toe_off_com_margin: If set, a foot's toe-off (``limbs.toe_off_time``) lifts the
+            heel only as the measured CoM comes within this distance of the foot's toe
+            edge, in [m]: none while the CoM is this far or further behind it, the full
+            planned lift once it is ahead; see
+            :meth:`mcwalk.sim.loop.ClosedLoop._toe_off_gate`.
         free_intermediate_end_velocity: See
             :class:`~mcwalk.controller.mpc.MpcOptions` (off: the scenario's terminal
             velocity condition ends every horizon).
@@ -133,6 +138,7 @@ class LoopOptions:
     near_steps: int = 0
     near_sole_size: tuple[float, float] | None = None
     foot_yaw_latch_force: float | None = None
+    toe_off_com_margin: float | None = None
 
     def __post_init__(self) -> None:
         if self.near_sole_size is not None:  # a TOML or JSON list
@@ -148,7 +154,8 @@ SCENARIO_LOOP_SETTINGS = ("ik_period", "horizon_steps", "settle_time", "k_dcm",
                           "velocity_feedforward", "velocity_feedforward_tau",
                           "feedforward_window", "reference_blend_time",
                           "ballistic_reference", "stance_max_height", "landing_deceleration",
-                          "free_intermediate_end_velocity", "hand_max_speed")
+                          "free_intermediate_end_velocity", "hand_max_speed",
+                          "toe_off_com_margin")
 _PLANNER_TABLES = ("aqp", "fpp_sca")
 #: Sub-tables of ``[closed_loop]`` and the settings class each one fills.
 _OPTION_TABLES: dict[str, type] = {"limbs": LimbMotionOptions, "ik": IkOptions}

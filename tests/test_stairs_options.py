@@ -134,3 +134,56 @@ def test_contradicting_height_bounds_are_reported_not_sent_to_the_solver() -> No
     scenario = replace(load_run_scenario("stairs-hand"), max_height_above_lowest_support=0.64)
     with pytest.raises(InfeasibleError, match="height bounds contradict at t = "):
         full_horizon(scenario, mass=40.53).height_bounds()
+
+
+def test_toe_off_pose_pivots_about_the_toe_edge() -> None:
+    from mcwalk.controller.limb_motion import toe_off_pose
+
+    yaw = 0.3
+    c, s = np.cos(yaw), np.sin(yaw)
+    flat = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    site = np.array([0.1, -0.2, 0.15])
+    position, rotation = toe_off_pose(site, flat, 0.5, 0.1415)
+    toe = site + 0.1415 * flat[:, 0]
+    np.testing.assert_allclose(position + 0.1415 * rotation[:, 0], toe, atol=1e-12)
+    heel = position - 0.1415 * rotation[:, 0]
+    assert heel[2] == pytest.approx(0.15 + 2 * 0.1415 * np.sin(0.5))  # the heel is up
+    np.testing.assert_allclose(rotation[:, 1], flat[:, 1], atol=1e-12)  # about the sole's y
+    np.testing.assert_allclose(toe_off_pose(site, flat, 0.0, 0.1415)[0], site, atol=1e-12)
+
+
+def test_toe_off_only_for_the_rear_foot_of_a_double_support() -> None:
+    from mcwalk.controller.limb_motion import toe_off_phases
+
+    plan = load_run_scenario("stairs-hand").contact_plan
+    # The right foot leaves the floor with the left on step 1 (0.24 m ahead), the left
+    # leaves step 1 with the right on step 2 (0.24 m ahead); the first step starts from
+    # the feet side by side.
+    assert toe_off_phases(plan, 0.1) == {("right_foot", 0), ("left_foot", 1)}
+    assert toe_off_phases(plan, 0.25) == frozenset()
+
+
+def test_toe_off_lifts_the_heel_in_contact_then_the_swing_starts_there() -> None:
+    options = LimbMotionOptions(toe_off_time=0.4, toe_off_pitch=0.5, rise_end=0.35,
+                                xy_start=0.2, xy_end=0.8, descent_start=0.8)
+    scenario = load_run_scenario("stairs-hand")
+    motion = LimbMotion(scenario.contact_plan, options)
+    right = scenario.contact_plan.contacts[1]  # floor until 1.9 s, step 2 from 2.5 s
+
+    def pitch(t: float) -> float:
+        r = motion.target(right, t).rotation
+        return float(np.arctan2(-r[2, 0], r[0, 0]))
+
+    assert pitch(1.5) == pytest.approx(0.0, abs=1e-12)  # before the toe-off
+    before, after = motion.target(right, 1.9 - 1e-6), motion.target(right, 1.9 + 1e-6)
+    assert before.in_contact and not after.in_contact
+    assert pitch(1.9 - 1e-6) == pytest.approx(0.5, abs=1e-6)
+    np.testing.assert_allclose(before.position, after.position, atol=1e-5)  # continuous
+    np.testing.assert_allclose(before.position[0] + 0.1415 * before.rotation[0, 0],
+                               right.phases[0].position[0] + 0.1415, atol=1e-9)
+    assert motion.target(right, 1.7, toe_off_scale=0.0).rotation == pytest.approx(np.eye(3))
+    # Off by default: the left foot's first swing, and every phase, as before.
+    default = LimbMotion(scenario.contact_plan, LimbMotionOptions())
+    np.testing.assert_allclose(default.target(right, 1.85).rotation, np.eye(3), atol=1e-12)
+    with pytest.raises(InputError):
+        LimbMotionOptions(toe_off_time=-0.1)
