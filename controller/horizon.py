@@ -37,6 +37,9 @@ class Horizon:
         max_height_above_support: Upper bound on ``z - max(active contact z)``, [m].
         min_height_above_support: Lower bound on the same quantity, in [m].
         max_height_above_lowest_support: Upper bound on ``z - min(active contact z)``, [m].
+        reach_offsets: Per instant and contact point, a height added to the point for
+            ``max_height_above_lowest_support`` only, in [m], shape (K+1, N) (``None``: 0):
+            a foot in its toe-off (heel lifted) reaches higher than a flat one.
     """
 
     times: FloatArray
@@ -54,6 +57,7 @@ class Horizon:
     max_height_above_support: float | None = None
     min_height_above_support: float | None = None
     max_height_above_lowest_support: float | None = None
+    reach_offsets: FloatArray | None = None
 
     def __post_init__(self) -> None:
         for name in ("com_position", "com_velocity", "com_acceleration", "com_final"):
@@ -81,14 +85,17 @@ class Horizon:
         """Per instant, the height of the lowest active sole point, in [m] (nan: none)."""
         return self._sole_heights()[1]
 
-    def _sole_heights(self) -> tuple[FloatArray, FloatArray]:
-        """:meth:`support_top` and :meth:`support_bottom`, from one mask of the soles."""
+    def _sole_heights(self, offsets: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+        """:meth:`support_top` and :meth:`support_bottom`, from one mask of the soles.
+
+        ``offsets`` (shape (K+1, N)) is added to the points' heights for the bottom only.
+        """
         c = self.contacts
         is_sole = np.array([c.kinds[i] == "rectangle" for i in c.contact_of_point])
         on = c.active & is_sole[None, :]
         z = c.points[:, :, 2]
         top = np.where(on, z, -np.inf).max(axis=1)
-        bottom = np.where(on, z, np.inf).min(axis=1)
+        bottom = np.where(on, z if offsets is None else z + offsets, np.inf).min(axis=1)
         return (np.where(np.isfinite(top), top, np.nan),
                 np.where(np.isfinite(bottom), bottom, np.nan))
 
@@ -104,7 +111,7 @@ class Horizon:
                 ``min_height_above_support`` over a step's tread against
                 ``max_height_above_lowest_support`` over the floor).
         """
-        top, bottom = self._sole_heights()
+        top, bottom = self._sole_heights(self.reach_offsets)
         has = np.isfinite(top)
         has[0] = False
         lo = np.full(top.shape, -np.inf)

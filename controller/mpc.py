@@ -39,6 +39,7 @@ import numpy as np
 
 from mcwalk.controller.contact_plan import ContactPlan, FloatArray
 from mcwalk.controller.horizon import Horizon, sub_horizon
+from mcwalk.controller.limb_motion import smoothstep, toe_off_phases
 from mcwalk.controller.plan import Plan, SolveStats
 from mcwalk.controller.planner import Planner
 from mcwalk.controller.receding import shift_warm_start
@@ -72,6 +73,18 @@ class MpcOptions:
             ``terminal_velocity_zero``). The guide's state there is a point of a moving
             trajectory; a zero velocity also forces ``z_{K-1} = z_K``, which is infeasible
             when the height bounds change at ``t_K`` (a foot leaving a step's tread).
+        toe_off_time: The toe-off of the limb motion
+            (:class:`~mcwalk.controller.limb_motion.LimbMotionOptions`), in [s]: over the
+            last ``toe_off_time`` of a phase that ends with one
+            (:func:`~mcwalk.controller.limb_motion.toe_off_phases`, with
+            ``toe_off_min_lead``), that foot is seen as ``toe_off_support`` and reaches
+            ``toe_off_reach`` higher. 0: off.
+        toe_off_min_lead: See :func:`~mcwalk.controller.limb_motion.toe_off_phases`, [m].
+        toe_off_pivot: Distance from the sole site to its toe edge, in [m].
+        toe_off_support: ``(length, width)`` of the foot's rectangle during its toe-off,
+            its front edge on the toe edge, in [m] (``None``: the foot unchanged).
+        toe_off_reach: How much higher above that foot the CoM may be at the end of the
+            toe-off (``max_height_above_lowest_support``), in [m], minimum jerk over it.
     """
 
     horizon_steps: int = 16
@@ -83,6 +96,11 @@ class MpcOptions:
     near_steps: int = 0
     near_sole_size: tuple[float, float] | None = None
     free_intermediate_end_velocity: bool = False
+    toe_off_time: float = 0.0
+    toe_off_min_lead: float = 0.1
+    toe_off_pivot: float = 0.1415
+    toe_off_support: tuple[float, float] | None = None
+    toe_off_reach: float = 0.0
 
     def __post_init__(self) -> None:
         if self.horizon_steps < 2:
@@ -116,6 +134,40 @@ class MpcUpdate:
     solve_ms: float
     plan: Plan
     horizon: Horizon
+
+
+def toe_off_horizon(horizon: Horizon, plan: ContactPlan, duration: float, min_lead: float,
+                    pivot: float, support: tuple[float, float] | None,
+                    reach: float) -> Horizon:
+    """``horizon`` with the feet in their toe-off at its instants (see :class:`MpcOptions`).
+
+    A foot is in its toe-off over the last ``duration`` of a phase of
+    :func:`~mcwalk.controller.limb_motion.toe_off_phases`: its points become the rectangle
+    ``support`` (length, width) whose front edge is the sole's toe edge (``pivot`` ahead of
+    its site), and its points reach ``reach`` higher (``Horizon.reach_offsets``), weighted
+    by the toe-off's minimum-jerk progress.
+    """
+    c = horizon.contacts
+    points = c.points.copy()
+    offsets = (np.zeros(points.shape[:2]) if horizon.reach_offsets is None
+               else horizon.reach_offsets.copy())
+    for name, j in toe_off_phases(plan, min_lead):
+        index = plan.names.index(name)
+        phase = plan.contacts[index].phases[j]
+        cols = np.flatnonzero(c.contact_of_point == index)
+        if support is not None:
+            length, width = support
+            centre = phase.position + (pivot - 0.5 * length) * phase.rotation[:, 0]
+            local = np.array([[1, 1, 0], [-1, 1, 0], [-1, -1, 0], [1, -1, 0]]) * (
+                0.5 * np.array([length, width, 0.0]))
+            toe = centre + local @ phase.rotation.T
+        for k, t in enumerate(horizon.times):
+            if not (phase.end - duration < t < phase.end) or not c.active[k, cols].all():
+                continue
+            if support is not None and cols.size == 4:
+                points[k, cols] = toe
+            offsets[k, cols] = reach * smoothstep((t - phase.end + duration) / duration)
+    return replace(horizon, contacts=replace(c, points=points), reach_offsets=offsets)
 
 
 def hold_plan(horizon: Horizon, reason: str | None) -> Plan:
@@ -193,7 +245,16 @@ class RecedingHorizonMpc:
         else:
             horizon = sub_horizon(sc, t, k, position, velocity, sc.com_final_position,
                                   acceleration, self.mass, terminal_velocity_zero=True)
-        return self._relax_near_steps(horizon)
+        return self._toe_off(self._relax_near_steps(horizon))
+
+    def _toe_off(self, horizon: Horizon) -> Horizon:
+        """The feet in their toe-off as toe rectangles reaching higher (see the options)."""
+        o = self.options
+        if o.toe_off_time <= 0.0 or (o.toe_off_support is None and o.toe_off_reach == 0.0):
+            return horizon
+        return toe_off_horizon(horizon, self.scenario.contact_plan, o.toe_off_time,
+                               o.toe_off_min_lead, o.toe_off_pivot, o.toe_off_support,
+                               o.toe_off_reach)
 
     def _relax_near_steps(self, horizon: Horizon) -> Horizon:
         """Steps ``0..near_steps`` with the feet of ``near_sole_size`` (see the module)."""

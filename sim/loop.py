@@ -138,7 +138,11 @@ class ClosedLoop:
                        forced_failures=o.forced_mpc_failures, warm_start=o.warm_start,
                        reject_unbalanced=o.reject_unbalanced, near_steps=o.near_steps,
                        near_sole_size=o.near_sole_size,
-                       free_intermediate_end_velocity=o.free_intermediate_end_velocity))
+                       free_intermediate_end_velocity=o.free_intermediate_end_velocity,
+                       toe_off_time=o.limbs.toe_off_time,
+                       toe_off_min_lead=o.limbs.toe_off_min_lead,
+                       toe_off_pivot=o.limbs.toe_off_pivot,
+                       toe_off_support=o.toe_off_support, toe_off_reach=o.toe_off_reach))
         self.fall = FallDetector(self.model, names.PELVIS_BODY, names.TORSO_BODY,
                                  names.FOOT_GEOMS + names.HAND_GEOMS,
                                  float(self.model.key(names.HALF_SITTING).qpos[2]),

@@ -100,7 +100,13 @@ class LoopOptions:
             heel only as the measured CoM comes within this distance of the foot's toe
             edge, in [m]: none while the CoM is this far or further behind it, the full
             planned lift once it is ahead; see
-            :meth:`mcwalk.sim.loop.ClosedLoop._toe_off_gate`.
+            :meth:`mcwalk.sim.loop.ClosedLoop._toe_off_gate`. Only the foot's pose is
+            gated: the planner (``toe_off_support``, ``toe_off_reach``) sees the toe-off
+            over its whole interval, and the swing after it starts from the full planned
+            lift (a heel held down is lifted at once at the lift-off).
+        toe_off_support: See :class:`~mcwalk.controller.mpc.MpcOptions` (the planner's
+            foot during a toe-off; ``None``: unchanged).
+        toe_off_reach: See :class:`~mcwalk.controller.mpc.MpcOptions`, in [m].
         free_intermediate_end_velocity: See
             :class:`~mcwalk.controller.mpc.MpcOptions` (off: the scenario's terminal
             velocity condition ends every horizon).
@@ -139,11 +145,16 @@ class LoopOptions:
     near_sole_size: tuple[float, float] | None = None
     foot_yaw_latch_force: float | None = None
     toe_off_com_margin: float | None = None
+    toe_off_support: tuple[float, float] | None = None
+    toe_off_reach: float = 0.0
 
     def __post_init__(self) -> None:
         if self.near_sole_size is not None:  # a TOML or JSON list
             object.__setattr__(self, "near_sole_size",
                                tuple(float(v) for v in self.near_sole_size))
+        if self.toe_off_support is not None:
+            object.__setattr__(self, "toe_off_support",
+                               tuple(float(v) for v in self.toe_off_support))
 
 
 #: The settings a scenario's ``[closed_loop]`` table (and ``mcwalk run --set``) may give.
@@ -155,7 +166,7 @@ SCENARIO_LOOP_SETTINGS = ("ik_period", "horizon_steps", "settle_time", "k_dcm",
                           "feedforward_window", "reference_blend_time",
                           "ballistic_reference", "stance_max_height", "landing_deceleration",
                           "free_intermediate_end_velocity", "hand_max_speed",
-                          "toe_off_com_margin")
+                          "toe_off_com_margin", "toe_off_support", "toe_off_reach")
 _PLANNER_TABLES = ("aqp", "fpp_sca")
 #: Sub-tables of ``[closed_loop]`` and the settings class each one fills.
 _OPTION_TABLES: dict[str, type] = {"limbs": LimbMotionOptions, "ik": IkOptions}

@@ -187,3 +187,39 @@ def test_toe_off_lifts_the_heel_in_contact_then_the_swing_starts_there() -> None
     np.testing.assert_allclose(default.target(right, 1.85).rotation, np.eye(3), atol=1e-12)
     with pytest.raises(InputError):
         LimbMotionOptions(toe_off_time=-0.1)
+
+
+def test_toe_off_horizon_moves_the_rear_foot_to_its_toe_and_lets_the_com_rise() -> None:
+    from mcwalk.controller.limb_motion import smoothstep
+    from mcwalk.controller.mpc import toe_off_horizon
+
+    scenario = load_run_scenario("stairs-hand")
+    plan = scenario.contact_plan
+    h = sub_horizon(scenario, 1.3, 8, np.array([0.12, 0.0, 0.69]), np.zeros(3),
+                    np.array([0.22, 0.0, 0.75]), mass=40.0)  # t = 1.3 .. 2.1
+    t = toe_off_horizon(h, plan, 0.4, 0.1, 0.1415, (0.06, 0.03), 0.08)
+    right = np.flatnonzero(h.contacts.contact_of_point == plan.names.index("right_foot"))
+    left = np.flatnonzero(h.contacts.contact_of_point == plan.names.index("left_foot"))
+    during = (h.times > 1.5 + 1e-9) & (h.times < 1.9 - 1e-9)  # 1.6, 1.7, 1.8
+    assert during.sum() == 3
+    x = t.contacts.points[:, right, 0]
+    np.testing.assert_allclose(x[during].max(axis=1), 0.1415, atol=1e-12)  # the toe edge
+    np.testing.assert_allclose(x[during].min(axis=1), 0.1415 - 0.06, atol=1e-12)
+    np.testing.assert_allclose(t.contacts.points[~during], h.contacts.points[~during])
+    np.testing.assert_allclose(t.contacts.points[:, left], h.contacts.points[:, left])
+    # The reach bound above the (lowest) floor foot rises with the toe-off's progress.
+    lo, hi = h.height_bounds()
+    lo2, hi2 = t.height_bounds()
+    rise = [0.08 * smoothstep((s - 1.5) / 0.4) for s in h.times[during]]
+    np.testing.assert_allclose(hi2[during] - hi[during], rise, atol=1e-12)
+    np.testing.assert_allclose(hi2[~during], hi[~during])
+    np.testing.assert_allclose(lo2, lo)
+
+
+def test_toe_off_is_off_in_the_mpc_by_default() -> None:
+    scenario = load_run_scenario("stairs-hand")
+    mpc = RecedingHorizonMpc(scenario, make_planner("aqp", {}), 40.0, MpcOptions())
+    h = mpc.horizon_at(1.3, np.array([0.12, 0.0, 0.69]), np.zeros(3), None)
+    assert h.reach_offsets is None
+    np.testing.assert_allclose(h.contacts.points,
+                               scenario.contact_plan.sample(h.times).points)
