@@ -43,12 +43,15 @@ NOT_YET = {
                           "but the CoM and a foot end 10 cm off, torso yaw 13 deg",
     ("walk-hand", "fpp-sca"): "stands, but a foot ends 21 cm off and the torso yaws 21 deg "
                               "(5 of 6 neighbouring settings fall: the elbow on the wall)",
-    ("stairs-hand", "aqp"): "climbs step 1 (left foot within 2 cm), then tips backwards "
-                            "once the rear foot leaves: torso tilt 45.5 deg at 2.44 s, "
-                            "hand 0.5 N (the CoM stops 7-10 cm behind the raised foot "
-                            "in the double support; see closed_loop/stairs-hand.toml)",
-    ("stairs-hand", "fpp-sca"): "as with aqp: the head touches the step at 2.64 s, the "
-                                "hand bears 7 N over 8 % of its interval",
+    ("stairs-hand", "aqp"): "with the toe-off it stands on step 1 and puts the right foot "
+                            "on step 2, short (x = 0.38-0.43 m for 0.48, across the nose); "
+                            "every MPC tick from 1.6 s is unbalanced, and the robot falls "
+                            "backwards once the left foot leaves step 1: pelvis low at "
+                            "4.36 s; hand 21 N, in contact 69 % of its interval (see "
+                            "closed_loop/stairs-hand.toml)",
+    ("stairs-hand", "fpp-sca"): "its plan brings the CoM to x = 0.10 m only by the rear "
+                                "foot's lift-off (1.9 s): torso tilt at 2.52 s, in the "
+                                "single support on step 1; no hand force",
 }
 
 RUNS = [("walk", "aqp"), ("walk", "fpp-sca"), ("walk-hand", "aqp"), ("walk-hand", "fpp-sca"),
