@@ -19,7 +19,7 @@ from typing import Any, Protocol
 import mujoco
 import numpy as np
 
-from mcwalk.controller.contact_plan import rotation_from_normal
+from mcwalk.controller.contact_plan import Contact, rotation_from_normal
 from mcwalk.controller.limb_motion import LimbMotion, LimbTarget, smoothstep
 from mcwalk.controller.mpc import MpcOptions, MpcUpdate, RecedingHorizonMpc
 from mcwalk.controller.plan import Plan
@@ -143,7 +143,11 @@ class ClosedLoop:
                        forced_failures=o.forced_mpc_failures, warm_start=o.warm_start,
                        reject_unbalanced=o.reject_unbalanced, near_steps=o.near_steps,
                        near_sole_size=o.near_sole_size,
-                       free_intermediate_end_velocity=o.free_intermediate_end_velocity))
+                       free_intermediate_end_velocity=o.free_intermediate_end_velocity,
+                       toe_off_time=o.limbs.toe_off_time,
+                       toe_off_min_lead=o.limbs.toe_off_min_lead,
+                       toe_off_pivot=o.limbs.toe_off_pivot,
+                       toe_off_support=o.toe_off_support, toe_off_reach=o.toe_off_reach))
         self.fall = FallDetector(self.model, names.PELVIS_BODY, names.TORSO_BODY,
                                  names.FOOT_GEOMS + names.HAND_GEOMS,
                                  float(self.model.key(names.HALF_SITTING).qpos[2]),
@@ -362,7 +366,7 @@ class ClosedLoop:
         limbs: dict[str, LimbTarget | None] = {}
         for contact in self.scenario.contact_plan.contacts:
             site = self.names.CONTACT_SITE_OF[contact.name]
-            limb = self.limbs.target(contact, t)
+            limb = self.limbs.target(contact, t, self._toe_off_gate(contact, t))
             if limb is not None and contact.kind == "rectangle":
                 if in_flight:
                     position = limb.position.copy()
@@ -410,6 +414,24 @@ class ClosedLoop:
             self._foot_yaw[name] = float(np.arctan2(site[3], site[0]))
         return replace(limb, rotation=rotation_from_normal(limb.rotation[:, 2],
                                                            self._foot_yaw[name]))
+
+    def _toe_off_gate(self, contact: Contact, t: float) -> float:
+        """The fraction of a foot's planned heel lift allowed now (``toe_off_com_margin``).
+
+        1 once the measured CoM is ahead of the foot's toe edge (along the foot's x axis),
+        0 while it is ``toe_off_com_margin`` or more behind it, minimum jerk in between:
+        a heel lifted while the CoM is behind the toe leaves the CoM behind the support.
+        """
+        margin = self.options.toe_off_com_margin
+        if margin is None or contact.kind != "rectangle":
+            return 1.0
+        phase = contact.active_phase(min(t, self.scenario.duration), self.scenario.duration)
+        if phase is None:
+            return 1.0
+        axis = phase.rotation[:, 0]
+        toe = phase.position + self.limbs.options.toe_off_pivot * axis
+        ahead = float((self.com - toe) @ axis)
+        return smoothstep(1.0 + ahead / margin)
 
     def _rate_limited(self, site: str, limb: LimbTarget | None) -> LimbTarget | None:
         """``limb`` moved from the previous target at most ``hand_max_speed``.
