@@ -21,7 +21,7 @@ import qpsolvers
 
 from mcwalk.controller.contact_plan import FloatArray
 from mcwalk.controller.limb_motion import LimbTarget
-from mcwalk.errors import SolverError
+from mcwalk.errors import InputError, SolverError
 
 
 @dataclass(frozen=True)
@@ -44,6 +44,10 @@ class IkOptions:
         posture_cost: Posture task cost of the legs, in [cost]/[rad].
         posture_cost_upper: Posture cost of the trunk, head and arms, in [cost]/[rad]: the
             CoM is moved with the legs, not by swinging the arms.
+        joint_posture_cost: Posture cost of individual joints, by joint name, in
+            [cost]/[rad], in place of ``posture_cost`` or ``posture_cost_upper`` (``None``:
+            none). With the light leg cost, the IK reaches a far hand target partly by
+            turning the body on the hip-yaw joints.
         com_gain: Fraction of the CoM error corrected per IK step (mink task gain).
         limb_gain: Same for the feet and hands.
         torso_gain: Same for the torso orientation.
@@ -68,6 +72,7 @@ class IkOptions:
     torso_orientation_cost: float = 2.0
     posture_cost: float = 0.05
     posture_cost_upper: float = 2.0
+    joint_posture_cost: Mapping[str, float] | None = None
     com_gain: float = 0.3
     limb_gain: float = 1.0
     torso_gain: float = 0.3
@@ -143,6 +148,7 @@ class WholeBodyIk:
                                          orientation_cost=o.torso_orientation_cost,
                                          gain=o.torso_gain)
         cost = np.full(model.nv, o.posture_cost_upper)
+        joint_costs = o.joint_posture_cost or {}
         cost[:6] = 0.0
         for j in range(model.njnt):
             if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
@@ -150,6 +156,12 @@ class WholeBodyIk:
             name = model.joint(j).name
             if name in leg_joints:
                 cost[model.jnt_dofadr[j]] = o.posture_cost
+            if name in joint_costs:
+                cost[model.jnt_dofadr[j]] = joint_costs[name]
+        unknown = set(joint_costs) - {model.joint(j).name for j in range(model.njnt)}
+        if unknown:
+            raise InputError(f"IK joint_posture_cost: no joint named "
+                             f"{', '.join(sorted(unknown))} in the model")
         self.posture_task = mink.PostureTask(model, cost=cost)
         root = model.body(int(model.jnt_bodyid[0])).name
         self.base_task = mink.FrameTask(root, "body", position_cost=1e3, orientation_cost=1e3,
