@@ -19,7 +19,7 @@ from typing import Any, Protocol
 import mujoco
 import numpy as np
 
-from mcwalk.controller.contact_plan import rotation_from_normal
+from mcwalk.controller.contact_plan import Contact, rotation_from_normal
 from mcwalk.controller.limb_motion import LimbMotion, LimbTarget, smoothstep
 from mcwalk.controller.mpc import MpcOptions, MpcUpdate, RecedingHorizonMpc
 from mcwalk.controller.plan import Plan
@@ -34,6 +34,21 @@ from mcwalk.sim.loop_options import LoopOptions, loop_options_for
 
 #: The shortest loss of all foot contacts taken as a flight by the landing logic, in [s].
 MIN_FLIGHT_S = 0.05
+
+
+def hand_press_offset(offset: float, force: float, target: float, gain: float, dt: float,
+                      bound: float) -> float:
+    """One step of a hand's integral force feedback, in [m] (positive: into the surface).
+
+    Args:
+        offset: The current offset, in [m].
+        force: The measured normal force, in [N].
+        target: The force regulated to, in [N].
+        gain: Offset rate per newton of force error, in [m/(N s)].
+        dt: Time step, in [s].
+        bound: The offset stays within ``[-bound, bound]``, in [m].
+    """
+    return float(np.clip(offset + gain * (target - force) * dt, -bound, bound))
 
 
 class Disturbance(Protocol):
@@ -179,6 +194,7 @@ class ClosedLoop:
         self._foot_yaw: dict[str, float] = {}  # contact name -> latched yaw, in [rad]
         self._swing_yaw_offset: dict[str, float] = {}  # at lift-off: latched - planned
         self._hand_cmd: dict[str, np.ndarray] = {}
+        self._press_offset: dict[str, float] = {}  # contact name -> force feedback, [m]
 
     # ------------------------------------------------------------------ measurements
 
@@ -348,7 +364,7 @@ class ClosedLoop:
 
         The limb trajectories; then in flight the feet held ``flight_com_height`` below the
         measured CoM, else the latched foot yaw (``foot_yaw_latch_force``); and the hands'
-        speed limit (``hand_max_speed``).
+        speed limit (``hand_max_speed``) and force feedback (``hand_force_target``).
         """
         o = self.options
         if in_flight:  # airborne: each foot latches its yaw again when it lands
@@ -367,6 +383,8 @@ class ClosedLoop:
                     limb = self._latch_foot_yaw(contact.name, limb)
             if contact.kind == "point" and o.hand_max_speed > 0.0:
                 limb = self._rate_limited(site, limb)
+            if contact.kind == "point" and o.hand_force_target > 0.0:
+                limb = self._force_regulated(contact, limb, t)
             limbs[site] = limb
         return limbs
 
@@ -423,6 +441,26 @@ class ClosedLoop:
         position = limb.position.copy() if norm <= reach else previous + step * (reach / norm)
         self._hand_cmd[site] = position
         return replace(limb, position=position)
+
+    def _force_regulated(self, contact: Contact, limb: LimbTarget | None,
+                         t: float) -> LimbTarget | None:
+        """During ``contact``'s phase, ``limb`` moved along the normal by the force feedback.
+
+        The offset (:func:`hand_press_offset`, from the normal force measured now) starts
+        at 0 with each phase and is dropped after it.
+        """
+        phase = contact.active_phase(t, self.scenario.duration)
+        if limb is None or phase is None or not limb.in_contact:
+            self._press_offset.pop(contact.name, None)
+            return limb
+        o = self.options
+        normal = phase.normal / np.linalg.norm(phase.normal)
+        force = float(self.contact_forces().get(contact.name, np.zeros(3)) @ normal)
+        offset = hand_press_offset(self._press_offset.get(contact.name, 0.0), force,
+                                   o.hand_force_target, o.hand_force_gain, o.ik_period,
+                                   o.hand_force_max_offset)
+        self._press_offset[contact.name] = offset
+        return replace(limb, position=limb.position - offset * normal)
 
     def mpc_tick(self) -> MpcUpdate:
         """Solve the MPC from the measured CoM."""

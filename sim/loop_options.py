@@ -105,6 +105,15 @@ class LoopOptions:
             IK swings the arm there within a few ticks, and the reaction tilts the torso.
             With one the target starts at the hand's measured position and moves towards
             the planned one at most this fast.
+        hand_force_target: If > 0, the normal force a hand is regulated to during its
+            phase, in [N]: its target is moved along the surface normal by an offset that
+            grows into the surface at ``hand_force_gain`` times the force deficit (and
+            backs off when the force exceeds it; see
+            :func:`mcwalk.sim.loop.hand_press_offset`). 0 (default): the fixed
+            ``press_depth`` alone, which the real hand, lagging the IK's floating base
+            (re-anchored at ``anchor_rate``) as the body moves, does not keep on the wall.
+        hand_force_gain: Rate of that offset per newton of force error, in [m/(N s)].
+        hand_force_max_offset: Bound of the offset either way, in [m].
     """
 
     ik_period: float = 0.004
@@ -129,6 +138,9 @@ class LoopOptions:
     landing_deceleration: float = 0.0
     free_intermediate_end_velocity: bool = False
     hand_max_speed: float = 0.0
+    hand_force_target: float = 0.0
+    hand_force_gain: float = 0.01
+    hand_force_max_offset: float = 0.05
     disturbance: Disturbance | None = None
     near_steps: int = 0
     near_sole_size: tuple[float, float] | None = None
@@ -148,7 +160,8 @@ SCENARIO_LOOP_SETTINGS = ("ik_period", "horizon_steps", "settle_time", "k_dcm",
                           "velocity_feedforward", "velocity_feedforward_tau",
                           "feedforward_window", "reference_blend_time",
                           "ballistic_reference", "stance_max_height", "landing_deceleration",
-                          "free_intermediate_end_velocity", "hand_max_speed")
+                          "free_intermediate_end_velocity", "hand_max_speed",
+                          "hand_force_target", "hand_force_gain", "hand_force_max_offset")
 _PLANNER_TABLES = ("aqp", "fpp_sca")
 #: Sub-tables of ``[closed_loop]`` and the settings class each one fills.
 _OPTION_TABLES: dict[str, type] = {"limbs": LimbMotionOptions, "ik": IkOptions}
