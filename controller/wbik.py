@@ -104,6 +104,47 @@ class IkTargets:
     anchor_full: bool = False
 
 
+class _ConstantRowsConfigurationLimit(mink.ConfigurationLimit):  # type: ignore[misc]
+    """``mink.ConfigurationLimit`` with its constant rows ``G = [P; -P]`` built once.
+
+    Only ``h`` depends on the configuration; it is computed as mink does. Joints with a
+    ball joint (none in Romeo), or a mink without the attributes used, fall back on
+    mink's own method. About 6 % of an IK step.
+    """
+
+    _rows: np.ndarray | None = None
+
+    def compute_qp_inequalities(self, configuration: mink.Configuration,
+                                dt: float) -> mink.Constraint:
+        projection = getattr(self, "projection_matrix", None)
+        if projection is None or len(getattr(self, "_ball_qposadr", (0,))) > 0:
+            return super().compute_qp_inequalities(configuration, dt)
+        if self._rows is None:
+            self._rows = np.vstack([projection, -projection])
+        q = configuration.q
+        delta_q_max = np.empty(self.model.nv)
+        mujoco.mj_differentiatePos(m=self.model, qvel=delta_q_max, dt=1.0, qpos1=q,
+                                   qpos2=self.upper)
+        delta_q_min = np.empty(self.model.nv)
+        mujoco.mj_differentiatePos(m=self.model, qvel=delta_q_min, dt=1.0,
+                                   qpos1=self.lower, qpos2=q)
+        h = np.hstack([self.gain * delta_q_max[self.indices],
+                       self.gain * delta_q_min[self.indices]])
+        return mink.Constraint(G=self._rows, h=h)
+
+
+class _ConstantVelocityLimit(mink.VelocityLimit):  # type: ignore[misc]
+    """``mink.VelocityLimit``, whose ``(G, h)`` depends on ``dt`` only, built once per ``dt``."""
+
+    _cached: tuple[float, mink.Constraint] | None = None
+
+    def compute_qp_inequalities(self, configuration: mink.Configuration,
+                                dt: float) -> mink.Constraint:
+        if self._cached is None or self._cached[0] != dt:
+            self._cached = (dt, super().compute_qp_inequalities(configuration, dt))
+        return self._cached[1]
+
+
 def _slerp(a: FloatArray, b: FloatArray, w: float, out: FloatArray) -> FloatArray:
     """Quaternion (wxyz) interpolation from ``a`` towards ``b`` by fraction ``w``."""
     if np.dot(a, b) < 0.0:
@@ -167,12 +208,13 @@ class WholeBodyIk:
         self.base_task = mink.FrameTask(root, "body", position_cost=1e3, orientation_cost=1e3,
                                         gain=1.0)
         self._limb_kind: dict[str, tuple[bool, float]] = {}
+        self._limb_target: dict[str, tuple[FloatArray, FloatArray]] = {}
         self._torso_yaw: float | None = None  # the yaw of the torso task's current target
         self.posture_task.set_target(np.array(posture, dtype=float))
-        self.limits: list[mink.Limit] = [mink.ConfigurationLimit(model)]
+        self.limits: list[mink.Limit] = [_ConstantRowsConfigurationLimit(model)]
         if velocity_limits and o.velocity_limit_scale is not None:
             scaled = {k: v * o.velocity_limit_scale for k, v in velocity_limits.items()}
-            self.limits.append(mink.VelocityLimit(model, scaled))
+            self.limits.append(_ConstantVelocityLimit(model, scaled))
 
     def step(self, qpos_measured: FloatArray, targets: IkTargets, dt: float) -> FloatArray:
         """One IK step: re-anchor the base, solve, integrate; returns the commanded ``qpos``.
@@ -214,8 +256,13 @@ class WholeBodyIk:
                     task.set_position_cost(o.hand_position_cost)
                     task.set_orientation_cost([0.0, o.hand_orientation_cost,
                                                o.hand_orientation_cost])
-            task.set_target(mink.SE3.from_rotation_and_translation(
-                mink.SO3.from_matrix(target.rotation), target.position))
+            last = self._limb_target.get(name)
+            if last is None or not (np.array_equal(last[0], target.position)
+                                    and np.array_equal(last[1], target.rotation)):
+                # A stance foot's target stays the same for many steps: build it once.
+                self._limb_target[name] = (target.position.copy(), target.rotation.copy())
+                task.set_target(mink.SE3.from_rotation_and_translation(
+                    mink.SO3.from_matrix(target.rotation), target.position))
             tasks.append(task)
         if targets.anchor_full:
             self.base_task.set_target_from_configuration(self.configuration)
