@@ -123,6 +123,13 @@ def facet_pairs_batch(generators: FloatArray) -> tuple[NDArray[np.int64], NDArra
 
 
 @njit(cache=True)  # type: ignore[untyped-decorator]
+def _same_plane(nrm, p, q):  # type: ignore[no-untyped-def]  # pragma: no cover (compiled)
+    """Whether the unit normals ``nrm[p]`` and ``nrm[q]`` are the same plane's."""
+    return (nrm[p, 0] * nrm[q, 0] + nrm[p, 1] * nrm[q, 1] + nrm[p, 2] * nrm[q, 2]
+            > 1.0 - 1e-9)
+
+
+@njit(cache=True)  # type: ignore[untyped-decorator]
 def _facets_kernel(w, tol):  # type: ignore[no-untyped-def]  # pragma: no cover (compiled)
     num_s, n = w.shape[0], w.shape[1]
     num_p = n * (n - 1) // 2
@@ -224,8 +231,7 @@ def _facets_kernel(w, tol):  # type: ignore[no-untyped-def]  # pragma: no cover 
         for p in range(num_p):
             has_extreme = False
             for q in range(num_p):
-                if extreme[q] and (nrm[p, 0] * nrm[q, 0] + nrm[p, 1] * nrm[q, 1]
-                                   + nrm[p, 2] * nrm[q, 2]) > 1.0 - 1e-9:
+                if extreme[q] and _same_plane(nrm, p, q):
                     has_extreme = True
                     break
             lone[p] = support[p] and not extreme[p] and not has_extreme
@@ -235,8 +241,7 @@ def _facets_kernel(w, tol):  # type: ignore[no-untyped-def]  # pragma: no cover 
             if not chosen and lone[p]:
                 earlier = False
                 for q in range(p):
-                    if lone[q] and (nrm[p, 0] * nrm[q, 0] + nrm[p, 1] * nrm[q, 1]
-                                    + nrm[p, 2] * nrm[q, 2]) > 1.0 - 1e-9:
+                    if lone[q] and _same_plane(nrm, p, q):
                         earlier = True
                         break
                 chosen = not earlier
