@@ -42,6 +42,8 @@ class FallDetector:
         self.robot_geom = np.array([model.geom_bodyid[g] in robot_bodies
                                     for g in range(model.ngeom)])
         self.allowed = {model.geom(name).id for name in allowed_geoms}
+        self.allowed_mask = np.zeros(model.ngeom, dtype=bool)
+        self.allowed_mask[list(self.allowed)] = True
 
     def support_height(self, xy: np.ndarray) -> float:
         """Height of the support surface under a horizontal point, in [m]."""
@@ -65,17 +67,18 @@ class FallDetector:
         tilt = float(np.degrees(np.arccos(np.clip(z_axis[2], -1.0, 1.0))))
         if tilt > MAX_TILT_DEG:
             return f"torso tilted {tilt:.1f} deg from vertical (> {MAX_TILT_DEG:.0f})"
-        for i in range(data.ncon):
-            con = data.contact[i]
-            g1, g2 = int(con.geom1), int(con.geom2)
-            r1, r2 = self.robot_geom[g1], self.robot_geom[g2]
-            if r1 == r2:
-                continue
-            robot = g1 if r1 else g2
-            if robot not in self.allowed:
-                name = self.model.geom(robot).name or f"geom {robot}"
-                body = self.model.body(self.model.geom_bodyid[robot]).name
-                return f"{name} (body {body}) touches the environment"
+        if data.ncon == 0:
+            return None
+        geoms = data.contact.geom  # (ncon, 2), in contact order
+        on_robot = self.robot_geom[geoms]
+        robot = np.where(on_robot[:, 0], geoms[:, 0], geoms[:, 1])
+        # Robot-environment pairs whose robot geom is not a sole or a hand: the first one.
+        bad = np.flatnonzero((on_robot[:, 0] != on_robot[:, 1]) & ~self.allowed_mask[robot])
+        if bad.size:
+            geom = int(robot[bad[0]])
+            name = self.model.geom(geom).name or f"geom {geom}"
+            body = self.model.body(self.model.geom_bodyid[geom]).name
+            return f"{name} (body {body}) touches the environment"
         return None
 
 
