@@ -40,7 +40,7 @@ NOT_YET = {
                          "from the final CoM, worst foot 2.1 cm, torso yaw 10.3 deg (0 of "
                          "6 neighbouring loop settings meet every target, see the README)",
     ("walk-hand", "fpp-sca"): "stands, torso yaw 6.4 deg, but the CoM ends 7.0 cm off and a "
-                              "foot 2.8 cm (5 of 6 neighbouring settings stand, none meets "
+                              "foot 2.8 cm (4 of 6 neighbouring settings stand, none meets "
                               "the targets: the CoM 7-16 cm off)",
     ("stairs-hand", "aqp"): "with the toe-off it stands on step 1 and puts the right foot "
                             "on step 2, short (x = 0.38-0.43 m for 0.48, across the nose); "
