@@ -82,8 +82,9 @@ class XStep:
     def _constraint_matrix(self, dt: float) -> sp.csc_matrix:
         """The rows listed in the module docstring, built as COO triplets (one pass)."""
         k, n1 = self.num_steps, self.n1
-        d_rows, d_cols = np.nonzero(acceleration_operator(k, dt))
-        d_vals = acceleration_operator(k, dt)[d_rows, d_cols]
+        d = acceleration_operator(k, dt)
+        d_rows, d_cols = np.nonzero(d)
+        d_vals = d[d_rows, d_cols]
         rows, cols, vals = [], [], []
         for c in range(3):
             base = c * n1

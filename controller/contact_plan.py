@@ -124,6 +124,11 @@ class Contact:
         """:meth:`vertices_in_world` of every phase, in phase order (computed once)."""
         return tuple(self.vertices_in_world(p) for p in self.phases)
 
+    @cached_property
+    def phase_normals(self) -> tuple[FloatArray, ...]:
+        """The unit surface normal of every phase, in phase order (computed once)."""
+        return tuple(p.normal / np.linalg.norm(p.normal) for p in self.phases)
+
     def vertices_in_world(self, phase: Phase) -> FloatArray:
         """The contact points of ``phase`` in the world frame, shape (num_points, 3), in [m]."""
         return phase.position + self.vertices_in_contact @ phase.rotation.T
@@ -250,15 +255,16 @@ class ContactPlan:
         offset = 0
         for contact, count in zip(self.contacts, per_contact, strict=True):
             cols = slice(offset, offset + count)
-            vertices = contact.phase_vertices  # computed once per contact
+            vertices, unit_normals = contact.phase_vertices, contact.phase_normals  # once
             index = {id(p): i for i, p in enumerate(contact.phases)}
             for k, t in enumerate(clamped):
                 phase = contact.active_phase(float(t), self.duration)
                 is_active = phase is not None
                 if phase is None:
                     phase = contact.nearest_phase(float(t), self.duration)
-                points[k, cols] = vertices[index[id(phase)]]
-                normals[k, cols] = phase.normal / np.linalg.norm(phase.normal)
+                j = index[id(phase)]
+                points[k, cols] = vertices[j]
+                normals[k, cols] = unit_normals[j]
                 active[k, cols] = is_active
                 if is_active and contact.kind == "rectangle":
                     foot_z_sum[k] += phase.position[2]

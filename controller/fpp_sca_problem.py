@@ -166,22 +166,17 @@ def build_static_rows(horizon: Horizon, weights: ProblemWeights,
                          horizon.com_acceleration])
     ri, ci = np.nonzero(ad)
     rb, cb = np.nonzero(bd)
-    # X_{i+1} - A_d X_i - B_d j_i = 0 (A_d X_0 on the right when i = 0): per step i, the
-    # identity, then -A_d (i > 0), then -B_d.
+    # X_{i+1} - A_d X_i - B_d j_i = 0 (A_d X_0 on the right when i = 0): the identity of
+    # every step, -A_d of steps 1..K-1, -B_d of every step (the COO order does not matter:
+    # build_succession converts to canonical CSC).
     steps = np.arange(k_steps)[:, None]
-    eye = np.arange(9)
-    block_rows = [9 * steps + eye, 9 * steps[1:] + ri, 9 * steps + rb]
-    block_cols = [9 * steps + eye, 9 * (steps[1:] - 1) + ci, n_state + 3 * steps + cb]
-    block_vals = [np.ones((k_steps, 9)), np.broadcast_to(-ad[ri, ci], (k_steps - 1, ri.size)),
-                  np.broadcast_to(-bd[rb, cb], (k_steps, rb.size))]
-    first = [b[0] for b in block_rows[::2]], [b[0] for b in block_cols[::2]], \
-        [b[0] for b in block_vals[::2]]
-    rest_rows = np.concatenate([block_rows[0][1:], block_rows[1], block_rows[2][1:]], axis=1)
-    rest_cols = np.concatenate([block_cols[0][1:], block_cols[1], block_cols[2][1:]], axis=1)
-    rest_vals = np.concatenate([block_vals[0][1:], block_vals[1], block_vals[2][1:]], axis=1)
-    rows: list[NDArray[Any]] = [*first[0], rest_rows.ravel()]
-    cols: list[NDArray[Any]] = [*first[1], rest_cols.ravel()]
-    vals: list[NDArray[Any]] = [*first[2], rest_vals.ravel()]
+    rows: list[NDArray[Any]] = [(9 * steps + np.arange(9)).ravel(),
+                                (9 * steps[1:] + ri).ravel(), (9 * steps + rb).ravel()]
+    cols: list[NDArray[Any]] = [(9 * steps + np.arange(9)).ravel(),
+                                (9 * (steps[1:] - 1) + ci).ravel(),
+                                (n_state + 3 * steps + cb).ravel()]
+    vals: list[NDArray[Any]] = [np.ones(9 * k_steps), np.tile(-ad[ri, ci], k_steps - 1),
+                                np.tile(-bd[rb, cb], k_steps)]
     rhs: list[NDArray[Any]] = [ad @ x0, np.zeros(9 * (k_steps - 1))]
     row = n_state
     flight: NDArray[np.bool_] = np.asarray(~horizon.contacts.active.any(axis=1), dtype=bool)

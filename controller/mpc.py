@@ -136,13 +136,13 @@ class MpcUpdate:
     horizon: Horizon
 
 
-def toe_off_horizon(horizon: Horizon, plan: ContactPlan, duration: float, min_lead: float,
-                    pivot: float, support: tuple[float, float] | None,
-                    reach: float) -> Horizon:
+def toe_off_horizon(horizon: Horizon, plan: ContactPlan, duration: float,
+                    phases: frozenset[tuple[str, int]], pivot: float,
+                    support: tuple[float, float] | None, reach: float) -> Horizon:
     """``horizon`` with the feet in their toe-off at its instants (see :class:`MpcOptions`).
 
-    A foot is in its toe-off over the last ``duration`` of a phase of
-    :func:`~mcwalk.controller.limb_motion.toe_off_phases`: its points become the rectangle
+    A foot is in its toe-off over the last ``duration`` of one of ``phases`` (those of
+    :func:`~mcwalk.controller.limb_motion.toe_off_phases`): its points become the rectangle
     ``support`` (length, width) whose front edge is the sole's toe edge (``pivot`` ahead of
     its site), and its points reach ``reach`` higher (``Horizon.reach_offsets``), weighted
     by the toe-off's minimum-jerk progress.
@@ -151,7 +151,7 @@ def toe_off_horizon(horizon: Horizon, plan: ContactPlan, duration: float, min_le
     points = c.points.copy()
     offsets = (np.zeros(points.shape[:2]) if horizon.reach_offsets is None
                else horizon.reach_offsets.copy())
-    for name, j in toe_off_phases(plan, min_lead):
+    for name, j in phases:
         index = plan.names.index(name)
         phase = plan.contacts[index].phases[j]
         cols = np.flatnonzero(c.contact_of_point == index)
@@ -206,6 +206,10 @@ class RecedingHorizonMpc:
         self.overruns = 0
         self.updates: list[MpcUpdate] = []
         self._near_plan: ContactPlan | None = None
+        # The feet phases that end with a toe-off: from the contact plan alone, once.
+        self._toe_off_phases = (toe_off_phases(scenario.contact_plan,
+                                               self.options.toe_off_min_lead)
+                                if self.options.toe_off_time > 0.0 else frozenset())
         if self.options.near_steps > 0:
             length, width = self.options.near_sole_size or (0.0, 0.0)
             size = (float(length), float(width))
@@ -253,7 +257,7 @@ class RecedingHorizonMpc:
         if o.toe_off_time <= 0.0 or (o.toe_off_support is None and o.toe_off_reach == 0.0):
             return horizon
         return toe_off_horizon(horizon, self.scenario.contact_plan, o.toe_off_time,
-                               o.toe_off_min_lead, o.toe_off_pivot, o.toe_off_support,
+                               self._toe_off_phases, o.toe_off_pivot, o.toe_off_support,
                                o.toe_off_reach)
 
     def _relax_near_steps(self, horizon: Horizon) -> Horizon:

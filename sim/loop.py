@@ -182,7 +182,9 @@ class ClosedLoop:
         self.flight_intervals = flight_intervals(scenario.contact_plan, scenario.duration,
                                                  self.model.opt.timestep)
         self.metrics = RunMetrics()
-        self._limb_geoms = {self.model.geom(g).id for g in names.FOOT_GEOMS + names.HAND_GEOMS}
+        self._limb_geom = np.zeros(self.model.ngeom, dtype=bool)  # soles and hands
+        limb_geoms = names.FOOT_GEOMS + names.HAND_GEOMS
+        self._limb_geom[[self.model.geom(g).id for g in limb_geoms]] = True
         self._last_free = 0.0
         self.fell: str | None = None
         self.com = np.zeros(3)
@@ -577,11 +579,7 @@ class ClosedLoop:
 
     def _touching(self) -> bool:
         """Whether a sole or a hand geom is in contact with the world (MuJoCo contacts)."""
-        for i in range(self.data.ncon):
-            con = self.data.contact[i]
-            if int(con.geom1) in self._limb_geoms or int(con.geom2) in self._limb_geoms:
-                return True
-        return False
+        return self.data.ncon > 0 and bool(self._limb_geom[self.data.contact.geom].any())
 
     def _track_flight(self) -> None:
         """Intervals with no sole or hand in contact, sampled at every IK tick.

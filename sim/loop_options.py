@@ -161,28 +161,22 @@ class LoopOptions:
     toe_off_reach: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.near_sole_size is not None:  # a TOML or JSON list
-            object.__setattr__(self, "near_sole_size",
-                               tuple(float(v) for v in self.near_sole_size))
-        if self.toe_off_support is not None:
-            object.__setattr__(self, "toe_off_support",
-                               tuple(float(v) for v in self.toe_off_support))
+        for name in ("near_sole_size", "toe_off_support"):  # a TOML or JSON list
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, tuple(float(v) for v in value))
 
 
-#: The settings a scenario's ``[closed_loop]`` table (and ``mcwalk run --set``) may give.
-SCENARIO_LOOP_SETTINGS = ("ik_period", "horizon_steps", "settle_time", "k_dcm",
-                          "warm_start", "reject_unbalanced", "velocity_filter_tau",
-                          "mpc_budget_ms", "near_steps", "near_sole_size",
-                          "foot_yaw_latch_force", "flight_com_height", "height_from_plan",
-                          "velocity_feedforward", "velocity_feedforward_tau",
-                          "feedforward_window", "reference_blend_time",
-                          "ballistic_reference", "stance_max_height", "landing_deceleration",
-                          "free_intermediate_end_velocity", "hand_max_speed",
-                          "toe_off_com_margin", "toe_off_support", "toe_off_reach",
-                          "hand_force_target", "hand_force_gain", "hand_force_max_offset")
-_PLANNER_TABLES = ("aqp", "fpp_sca")
-#: Sub-tables of ``[closed_loop]`` and the settings class each one fills.
+#: Sub-tables of ``[closed_loop]`` (and of its planner tables) and the settings class
+#: each one fills.
 _OPTION_TABLES: dict[str, type] = {"limbs": LimbMotionOptions, "ik": IkOptions}
+#: The settings a scenario's ``[closed_loop]`` table (and ``mcwalk run --set``) may give:
+#: every field of :class:`LoopOptions` but the sub-tables, the test hook and the campaign's
+#: disturbance.
+SCENARIO_LOOP_SETTINGS = tuple(
+    f.name for f in fields(LoopOptions)
+    if f.name not in (*_OPTION_TABLES, "forced_mpc_failures", "disturbance"))
+_PLANNER_TABLES = ("aqp", "fpp_sca")
 
 
 def loop_options_for(scenario: Scenario, planner: str | None = None,
@@ -192,46 +186,48 @@ def loop_options_for(scenario: Scenario, planner: str | None = None,
     In order: the scenario's ``[closed_loop]`` table, the planner's sub-table
     (``[closed_loop.aqp]``, ``[closed_loop.fpp_sca]``), then ``overrides``.
 
-    A ``[closed_loop.ik]`` sub-table sets :class:`IkOptions` fields (the others keep
-    their defaults).
+    ``[closed_loop.ik]`` and ``[closed_loop.limbs]`` set :class:`IkOptions` and
+    :class:`LimbMotionOptions` fields (the others keep their defaults); the same sub-tables
+    of a planner's table (``[closed_loop.aqp.ik]``) override them field by field.
 
     Raises:
-        ScenarioError: A key of ``[closed_loop]`` (or of ``[closed_loop.ik]``) that is not
-            a loop (IK) setting.
+        ScenarioError: A key of ``[closed_loop]`` (or of one of its sub-tables) that is not
+            a loop (IK, limb motion) setting.
     """
     from mcwalk.errors import ScenarioError
 
-    def read(table: Any, path: str) -> dict[str, Any]:
-        values: dict[str, Any] = {}
+    def read(table: Any, path: str, values: dict[str, Any],
+             sub_tables: dict[str, dict[str, Any]]) -> None:
         for key, value in table.items():
             if key in _OPTION_TABLES:
-                values[key] = read_options(key, value, f"{path}.{key}")
-                continue
-            if key not in SCENARIO_LOOP_SETTINGS:
+                sub_tables.setdefault(key, {}).update(read_options(key, value, f"{path}.{key}"))
+            elif key not in SCENARIO_LOOP_SETTINGS:
                 raise ScenarioError(f"{path}.{key}", "unknown closed-loop setting; expected "
                                     f"one of {', '.join(SCENARIO_LOOP_SETTINGS)}",
                                     scenario.source)
-            values[key] = value
-        return values
+            else:
+                values[key] = value
 
-    def read_options(key: str, table: Any, path: str) -> Any:
-        cls = _OPTION_TABLES[key]
+    def read_options(key: str, table: Any, path: str) -> Mapping[str, Any]:
         if not isinstance(table, Mapping):
             raise ScenarioError(path, "expected a table", scenario.source)
-        known = {f.name for f in fields(cls)}
+        known = {f.name for f in fields(_OPTION_TABLES[key])}
         for name in table:
             if name not in known:
                 raise ScenarioError(f"{path}.{name}", f"unknown {key} setting; expected one "
                                     f"of {', '.join(sorted(known))}", scenario.source)
-        return cls(**table)
+        return table
 
-    common = {k: v for k, v in scenario.closed_loop.items() if k not in _PLANNER_TABLES}
-    values = read(common, "closed_loop")
+    values: dict[str, Any] = {}
+    sub_tables: dict[str, dict[str, Any]] = {}
+    read({k: v for k, v in scenario.closed_loop.items() if k not in _PLANNER_TABLES},
+         "closed_loop", values, sub_tables)
     for key in _PLANNER_TABLES:
         table = scenario.closed_loop.get(key)
         if table is not None and not isinstance(table, Mapping):
             raise ScenarioError(f"closed_loop.{key}", "expected a table", scenario.source)
         if table is not None and planner is not None and planner.replace("-", "_") == key:
-            values.update(read(table, f"closed_loop.{key}"))
+            read(table, f"closed_loop.{key}", values, sub_tables)
+    values.update({key: _OPTION_TABLES[key](**table) for key, table in sub_tables.items()})
     values.update(overrides)
     return LoopOptions(**values)

@@ -404,26 +404,24 @@ def _combine(base: Disturbances, extra: Disturbances) -> Disturbances:
     return replace(extra, pushes=base.pushes + extra.pushes)
 
 
-def _by_condition(rows: list[dict[str, Any]]) -> dict[str, dict[str, int]]:
+def _tally(rows: list[dict[str, Any]], key_of: Any) -> dict[str, dict[str, int]]:
+    """Per ``key_of(row)``: runs, falls and runs that meet every target (``targets_met``)."""
     out: dict[str, dict[str, int]] = {}
     for row in rows:
-        key = f"{row['scenario']} {row['planner']} {row.get('condition', '')}"
-        c = out.setdefault(key, {"runs": 0, "falls": 0})
+        c = out.setdefault(key_of(row), {"runs": 0, "falls": 0, "met": 0})
         c["runs"] += 1
         c["falls"] += int(bool(row.get("fell")))
+        c["met"] += int(row.get("targets_met") is True)
     return out
+
+
+def _by_condition(rows: list[dict[str, Any]]) -> dict[str, dict[str, int]]:
+    return _tally(rows, lambda r: f"{r['scenario']} {r['planner']} {r.get('condition', '')}")
 
 
 def _targets_by_run(rows: list[dict[str, Any]]) -> dict[str, dict[str, int]]:
     """Per scenario and planner: runs, runs that meet every target, falls."""
-    out: dict[str, dict[str, int]] = {}
-    for row in rows:
-        c = out.setdefault(f"{row['scenario']} {row['planner']}",
-                           {"runs": 0, "met": 0, "falls": 0})
-        c["runs"] += 1
-        c["met"] += int(row.get("targets_met") is True)
-        c["falls"] += int(bool(row.get("fell")))
-    return out
+    return _tally(rows, lambda r: f"{r['scenario']} {r['planner']}")
 
 
 def _write_thresholds(cells: dict[Any, Any], moments: dict[str, list[Any]],

@@ -157,6 +157,18 @@ def test_a_landed_foot_keeps_the_yaw_it_landed_with(latch: float | None) -> None
         np.testing.assert_allclose(r[:, 2], [0.0, 0.0, 1.0], atol=1e-9)
 
 
+def test_a_planner_ik_table_overrides_the_common_one_field_by_field() -> None:
+    from dataclasses import replace
+
+    scenario = replace(load_run_scenario("walk"), closed_loop={
+        "ik": {"com_cost": 30.0, "foot_position_cost": 300.0},
+        "aqp": {"ik": {"com_cost": 5.0}, "limbs": {"lift_height": 0.08}}})
+    aqp, fpp = loop_options_for(scenario, "aqp"), loop_options_for(scenario, "fpp-sca")
+    assert (aqp.ik.com_cost, aqp.ik.foot_position_cost) == (5.0, 300.0)
+    assert (fpp.ik.com_cost, fpp.ik.foot_position_cost) == (30.0, 300.0)
+    assert aqp.limbs.lift_height == 0.08 and fpp.limbs.lift_height == 0.05
+
+
 def test_closed_loop_table_sets_ik_options_and_rejects_unknown_keys() -> None:
     from dataclasses import replace
 

@@ -190,14 +190,14 @@ def test_toe_off_lifts_the_heel_in_contact_then_the_swing_starts_there() -> None
 
 
 def test_toe_off_horizon_moves_the_rear_foot_to_its_toe_and_lets_the_com_rise() -> None:
-    from mcwalk.controller.limb_motion import smoothstep
+    from mcwalk.controller.limb_motion import smoothstep, toe_off_phases
     from mcwalk.controller.mpc import toe_off_horizon
 
     scenario = load_run_scenario("stairs-hand")
     plan = scenario.contact_plan
     h = sub_horizon(scenario, 1.3, 8, np.array([0.12, 0.0, 0.69]), np.zeros(3),
                     np.array([0.22, 0.0, 0.75]), mass=40.0)  # t = 1.3 .. 2.1
-    t = toe_off_horizon(h, plan, 0.4, 0.1, 0.1415, (0.06, 0.03), 0.08)
+    t = toe_off_horizon(h, plan, 0.4, toe_off_phases(plan, 0.1), 0.1415, (0.06, 0.03), 0.08)
     right = np.flatnonzero(h.contacts.contact_of_point == plan.names.index("right_foot"))
     left = np.flatnonzero(h.contacts.contact_of_point == plan.names.index("left_foot"))
     during = (h.times > 1.5 + 1e-9) & (h.times < 1.9 - 1e-9)  # 1.6, 1.7, 1.8
