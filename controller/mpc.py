@@ -14,7 +14,9 @@ active at ``t + K dt`` asks for a CoM already over a foot that has just landed).
 horizon reaches the scenario's end it shrinks to end there, with the scenario's ``x(T)``,
 so that with ``K`` covering the whole scenario the first tick solves exactly the
 full-horizon problem. After the end, a holding horizon keeps the final position with zero
-terminal velocity.
+terminal velocity; it may be solved by a planner of its own (``hold_planner``: the same
+method with other weights), because coming to rest at a point is a regulation problem, not
+the walk's trade-off between tracking and smoothness.
 
 A planner error with a warm start is retried once from the planner's own initial guess. A
 tick that fails (a solver error, an infeasible plan, a non-finite result, an overrun of
@@ -190,12 +192,16 @@ class RecedingHorizonMpc:
         planner: The planner (its workspace persists across ticks).
         mass: Robot mass, in [kg].
         options: MPC settings.
+        hold_planner: The planner of the holding horizons, from the scenario's end on
+            (``None``: ``planner``).
     """
 
     def __init__(self, scenario: Scenario, planner: Planner, mass: float,
-                 options: MpcOptions | None = None) -> None:
+                 options: MpcOptions | None = None,
+                 hold_planner: Planner | None = None) -> None:
         self.scenario = scenario
         self.planner = planner
+        self.hold_planner = hold_planner
         self.mass = float(mass)
         self.options = options or MpcOptions()
         self.plan: Plan | None = None
@@ -290,15 +296,17 @@ class RecedingHorizonMpc:
         if warm is not None and warm.com is not None and warm.com.shape[0] != horizon.times.size:
             warm = None
         reason: str | None = None
+        planner = (self.hold_planner if self.hold_planner is not None
+                   and t >= self.scenario.duration - 1e-9 else self.planner)
         start = time.perf_counter()
         plan: Plan | None = None
         try:
-            plan = self.planner.solve(horizon, warm)
+            plan = planner.solve(horizon, warm)
         except (SolverError, InfeasibleError) as exc:
             reason = f"{type(exc).__name__}: {exc}"
             if warm is not None:  # a poor warm start can mislead a local method: retry cold
                 try:
-                    plan = self.planner.solve(horizon, None)
+                    plan = planner.solve(horizon, None)
                     reason = None
                 except (SolverError, InfeasibleError) as again:
                     reason = f"{type(again).__name__}: {again}"

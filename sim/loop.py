@@ -151,6 +151,8 @@ class ClosedLoop:
                               o.ik)
         self.limbs = LimbMotion(scenario.contact_plan, o.limbs)
         key_options = scenario.planner_options.get(planner_name.replace("-", "_"), {})
+        hold_planner = (None if o.hold_planner_options is None else make_planner(
+            planner_name, {**key_options, **o.hold_planner_options}))
         self.mpc = RecedingHorizonMpc(
             scenario, make_planner(planner_name, key_options), self.mass,
             MpcOptions(horizon_steps=o.horizon_steps, budget_ms=o.mpc_budget_ms,
@@ -162,7 +164,8 @@ class ClosedLoop:
                        toe_off_time=o.limbs.toe_off_time,
                        toe_off_min_lead=o.limbs.toe_off_min_lead,
                        toe_off_pivot=o.limbs.toe_off_pivot,
-                       toe_off_support=o.toe_off_support, toe_off_reach=o.toe_off_reach))
+                       toe_off_support=o.toe_off_support, toe_off_reach=o.toe_off_reach),
+            hold_planner=hold_planner)
         self.fall = FallDetector(self.model, names.PELVIS_BODY, names.TORSO_BODY,
                                  names.FOOT_GEOMS + names.HAND_GEOMS,
                                  float(self.model.key(names.HALF_SITTING).qpos[2]),
@@ -194,6 +197,7 @@ class ClosedLoop:
         self.angular_momentum = np.zeros(3)
         self.dldt = np.zeros(3)
         self.com_target = np.zeros(3)
+        self._com_offset = np.zeros(2)  # settle_com_offset_tau's filtered gap
         self.last_update: MpcUpdate | None = None
         self._previous_plan: Plan | None = None
         self._flight_state: dict[int, dict[str, Any]] = {}
@@ -365,10 +369,20 @@ class ClosedLoop:
         xi_ref = ref.position + ref.velocity / omega
         target = ref.position.copy()
         target[:2] -= self.options.k_dcm * (xi - xi_ref)[:2]
+        if self.options.settle_com_offset_tau > 0.0 and t >= self.scenario.duration:
+            target[:2] += self._settle_offset()
         if self.options.stance_max_height is not None:
             target[2] = min(target[2], support + self.options.stance_max_height)
         self.com_target = target
         return IkTargets(com=target, limbs=limbs, torso_yaw=0.0)
+
+    def _settle_offset(self) -> np.ndarray:
+        """The settle time's CoM target offset (see ``settle_com_offset_tau``), in [m]."""
+        o = self.options
+        gap = self.ik.configuration.data.subtree_com[1][:2] - self.com[:2]
+        w = o.ik_period / (o.settle_com_offset_tau + o.ik_period)
+        self._com_offset += w * (gap - self._com_offset)
+        return np.clip(self._com_offset, -o.settle_com_offset_max, o.settle_com_offset_max)
 
     def _limb_targets(self, t: float, in_flight: bool) -> dict[str, LimbTarget | None]:
         """Every contact site's target at ``t``.

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 from mcwalk.controller.limb_motion import LimbMotionOptions
 from mcwalk.controller.scenario import Scenario
 from mcwalk.controller.wbik import IkOptions
+from mcwalk.errors import InputError
 
 if TYPE_CHECKING:
     from mcwalk.sim.loop import Disturbance
@@ -29,6 +30,17 @@ class LoopOptions:
         ik_period: IK period, in [s] (a multiple of the physics time step).
         horizon_steps: MPC horizon ``K``.
         settle_time: Time simulated after the scenario's end, in [s].
+        settle_com_offset_tau: If > 0, in the settle time the IK's CoM target is moved
+            horizontally by the gap between the IK's own CoM and the measured one,
+            low-pass filtered with this time constant, in [s] (0: off). The IK integrates
+            its own configuration, its floating base only pulled towards the measured one
+            (``anchor_rate``) and its stance feet held on their planned placements, not
+            where they landed: its CoM then sits 1-2 cm from the robot's, and a target it
+            reaches leaves the robot short of it, a steady error each tick's re-plan from
+            the measured state keeps. Not in the walk itself: there the same correction
+            fed back into the swing and the double supports (FPP-SCA's walk: CoM 14 cm,
+            a foot 5.6 cm off).
+        settle_com_offset_max: Bound of that offset on each axis, in [m].
         k_dcm: Gain of the capture-point correction (dimensionless).
         ik: IK weights.
         limbs: Limb trajectory settings.
@@ -107,6 +119,13 @@ class LoopOptions:
         toe_off_support: See :class:`~mcwalk.controller.mpc.MpcOptions` (the planner's
             foot during a toe-off; ``None``: unchanged).
         toe_off_reach: See :class:`~mcwalk.controller.mpc.MpcOptions`, in [m].
+        hold_planner_options: Planner options that override the scenario's
+            (``[planner.aqp]``, ``[planner.fpp_sca]``) in the holding horizons, from the
+            scenario's end on (``None``: the same planner throughout). After the end the
+            robot only has to come to rest at the final CoM: a regulation problem, where
+            the walk's trade-off (FPP-SCA: ``q_tracking`` 1 against ``q_jerk`` 1e-4, the
+            paper's) corrects a few centimetres of drift too slowly for the measured state
+            to follow (each tick re-plans from where the robot drifted to).
         free_intermediate_end_velocity: See
             :class:`~mcwalk.controller.mpc.MpcOptions` (off: the scenario's terminal
             velocity condition ends every horizon).
@@ -130,6 +149,8 @@ class LoopOptions:
     ik_period: float = 0.004
     horizon_steps: int = 16
     settle_time: float = 1.0
+    settle_com_offset_tau: float = 0.0
+    settle_com_offset_max: float = 0.05
     k_dcm: float = 1.0
     ik: IkOptions = field(default_factory=IkOptions)
     limbs: LimbMotionOptions = field(default_factory=LimbMotionOptions)
@@ -159,8 +180,13 @@ class LoopOptions:
     toe_off_com_margin: float | None = None
     toe_off_support: tuple[float, float] | None = None
     toe_off_reach: float = 0.0
+    hold_planner_options: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
+        if self.hold_planner_options is not None and not isinstance(
+                self.hold_planner_options, Mapping):
+            raise InputError("hold_planner_options must be a table of planner options, got "
+                             f"{self.hold_planner_options!r}")
         for name in ("near_sole_size", "toe_off_support"):  # a TOML or JSON list
             value = getattr(self, name)
             if value is not None:

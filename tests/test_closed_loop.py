@@ -36,9 +36,6 @@ def _check(summary: dict[str, Any]) -> None:
 
 
 NOT_YET = {
-    ("walk", "fpp-sca"): "stands, 3 failed ticks, but the CoM overshoots and ends 7.3 cm "
-                         "from the final CoM, worst foot 2.1 cm, torso yaw 10.3 deg (0 of "
-                         "6 neighbouring loop settings meet every target, see the README)",
     ("walk-hand", "fpp-sca"): "stands, torso yaw 6.4 deg, but the CoM ends 7.0 cm off and a "
                               "foot 2.8 cm (4 of 6 neighbouring settings stand, none meets "
                               "the targets: the CoM 7-16 cm off)",
@@ -93,6 +90,38 @@ def test_walk_fpp_sca_does_not_fall() -> None:
     s = _run("walk", "fpp-sca")
     assert not s["fell"], s["fall_reason"]
     assert s["mpc_updates"] == 55
+
+
+def test_settle_offset_follows_the_gap_between_ik_and_measured_com_within_its_bound() -> None:
+    from types import SimpleNamespace
+
+    from mcwalk.sim.loop_options import LoopOptions
+
+    subtree = np.zeros((2, 3))
+    loop = SimpleNamespace(
+        options=LoopOptions(ik_period=0.004, settle_com_offset_tau=0.2,
+                            settle_com_offset_max=0.05),
+        ik=SimpleNamespace(configuration=SimpleNamespace(data=SimpleNamespace(
+            subtree_com=subtree))),
+        com=np.array([0.30, 0.0, 0.66]), _com_offset=np.zeros(2))
+    subtree[1] = [0.32, -0.10, 0.66]  # the IK's CoM 2 cm ahead, 10 cm to the right
+    w = 0.004 / 0.204
+    first = ClosedLoop._settle_offset(loop)  # type: ignore[arg-type]
+    np.testing.assert_allclose(first, [0.02 * w, -0.10 * w])
+    for _ in range(2000):  # 8 s, 40 time constants
+        offset = ClosedLoop._settle_offset(loop)  # type: ignore[arg-type]
+    np.testing.assert_allclose(offset, [0.02, -0.05])  # the y gap clipped at its bound
+
+
+def test_hold_planner_options_must_be_a_table() -> None:
+    from mcwalk.errors import InputError
+    from mcwalk.sim.loop_options import LoopOptions
+
+    with pytest.raises(InputError, match="hold_planner_options"):
+        LoopOptions(hold_planner_options=1000.0)  # type: ignore[arg-type]
+    options = loop_options_for(load_run_scenario("walk"), "fpp-sca")
+    assert options.hold_planner_options == {"q_tracking": 1000.0}
+    assert loop_options_for(load_run_scenario("walk"), "aqp").hold_planner_options is None
 
 
 def test_three_consecutive_failed_updates_do_not_make_walk_fall() -> None:

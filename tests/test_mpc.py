@@ -142,3 +142,30 @@ def test_near_steps_settings_are_checked(kwargs: dict) -> None:
     from mcwalk.errors import InputError
     with pytest.raises(InputError, match="near_"):
         MpcOptions(**kwargs)
+
+
+def test_the_hold_planner_solves_from_the_scenario_end_only() -> None:
+    # hold_planner: the holding horizons after the end have a planner of their own; the
+    # guide and every tick before the end use the scenario's.
+    calls: list[tuple[str, float]] = []
+
+    class Recording(AqpPlanner):
+        def __init__(self, label: str) -> None:
+            super().__init__()
+            self.label = label
+
+        def solve(self, horizon, warm_start=None):  # type: ignore[no-untyped-def]
+            calls.append((self.label, float(horizon.times[0])))
+            return super().solve(horizon, warm_start)
+
+    sc = load_scenario("walk")
+    mpc = RecedingHorizonMpc(sc, Recording("walk"), sc.mass or 0.0,
+                             MpcOptions(horizon_steps=8), hold_planner=Recording("hold"))
+    state = (sc.com_initial_position, np.zeros(3))
+    for tick in range(47):  # 0 .. 4.6 s, each tick fed the previous plan's state
+        mpc.update(tick * sc.dt, *state)  # (AQP with its defaults: some not balanced)
+        sample = mpc.reference((tick + 1) * sc.dt)
+        state = (sample.position, sample.velocity)
+    labels = [label for label, _ in calls]
+    assert labels == ["walk"] * 46 + ["hold"] * 2  # the guide, then ticks 0 .. 4.4 s
+    assert [round(t, 1) for label, t in calls if label == "hold"] == [4.5, 4.6]
