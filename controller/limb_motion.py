@@ -184,6 +184,9 @@ class LimbMotion:
         self.options = o = options or LimbMotionOptions()
         self._toe_off: frozenset[tuple[str, int]] = (
             toe_off_phases(plan, o.toe_off_min_lead) if o.toe_off_time > 0.0 else frozenset())
+        # Each hand phase's unit normal and hand frame, built once (at the IK's rate they
+        # cost a fifth of a tick).
+        self._hand_frames: dict[int, tuple[FloatArray, FloatArray]] = {}
 
     def target(self, contact: Contact, t: float,
                toe_off_scale: float = 1.0) -> LimbTarget | None:
@@ -274,8 +277,11 @@ class LimbMotion:
         o = self.options
         for phase in contact.phases:
             if phase.start - o.approach_time <= t <= phase.end + o.approach_time:
-                n = phase.normal / np.linalg.norm(phase.normal)
-                rotation = hand_rotation(n)
+                frame = self._hand_frames.get(id(phase))
+                if frame is None:
+                    n = phase.normal / np.linalg.norm(phase.normal)
+                    frame = self._hand_frames[id(phase)] = (n, hand_rotation(n))
+                n, rotation = frame
                 if phase.start < t < phase.end or (phase.start <= TIME_EPS and t <= phase.end):
                     depth = o.hand_radius - o.press_depth
                     return LimbTarget(phase.position + depth * n, rotation, True)

@@ -208,7 +208,7 @@ class WholeBodyIk:
         self.base_task = mink.FrameTask(root, "body", position_cost=1e3, orientation_cost=1e3,
                                         gain=1.0)
         self._limb_kind: dict[str, tuple[bool, float]] = {}
-        self._limb_target: dict[str, tuple[FloatArray, FloatArray]] = {}
+        self._limb_target: dict[str, tuple[FloatArray, FloatArray, mink.SO3]] = {}
         self._torso_yaw: float | None = None  # the yaw of the torso task's current target
         self.posture_task.set_target(np.array(posture, dtype=float))
         self.limits: list[mink.Limit] = [_ConstantRowsConfigurationLimit(model)]
@@ -257,12 +257,17 @@ class WholeBodyIk:
                     task.set_orientation_cost([0.0, o.hand_orientation_cost,
                                                o.hand_orientation_cost])
             last = self._limb_target.get(name)
-            if last is None or not (np.array_equal(last[0], target.position)
-                                    and np.array_equal(last[1], target.rotation)):
-                # A stance foot's target stays the same for many steps: build it once.
-                self._limb_target[name] = (target.position.copy(), target.rotation.copy())
-                task.set_target(mink.SE3.from_rotation_and_translation(
-                    mink.SO3.from_matrix(target.rotation), target.position))
+            same_rotation = last is not None and np.array_equal(last[1], target.rotation)
+            if not (same_rotation and last is not None
+                    and np.array_equal(last[0], target.position)):
+                # A stance foot's target stays the same for many steps, a pressing hand's
+                # rotation too: build them once.
+                so3 = last[2] if same_rotation and last is not None else mink.SO3.from_matrix(
+                    target.rotation)
+                self._limb_target[name] = (target.position.copy(), target.rotation.copy(),
+                                           so3)
+                task.set_target(mink.SE3.from_rotation_and_translation(so3,
+                                                                       target.position))
             tasks.append(task)
         if targets.anchor_full:
             self.base_task.set_target_from_configuration(self.configuration)

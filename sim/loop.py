@@ -206,6 +206,7 @@ class ClosedLoop:
         self.reference: ComSample | None = None
         self._forces: dict[str, np.ndarray] | None = None
         self._forces_time = -1.0
+        self._geom_force: dict[str, tuple[float, np.ndarray]] = {}  # contact_force's cache
         self._foot_yaw: dict[str, float] = {}  # contact name -> latched yaw, in [rad]
         self._swing_yaw_offset: dict[str, float] = {}  # at lift-off: latched - planned
         self._hand_cmd: dict[str, np.ndarray] = {}
@@ -243,6 +244,30 @@ class ClosedLoop:
         self._forces = self._compute_contact_forces()
         self._forces_time = float(self.data.time)
         return self._forces
+
+    def contact_force(self, geom: str) -> np.ndarray:
+        """Measured force of the world on one contact geom, world frame, in [N].
+
+        The same sum as :meth:`contact_forces` over the contacts of that geom only (a hand's
+        force feedback and the summary's hand forces need no more at each IK tick).
+        """
+        if self._forces_time == self.data.time and self._forces is not None:
+            return self._forces[geom]
+        cached = self._geom_force.get(geom)
+        if cached is not None and cached[0] == self.data.time:
+            return cached[1]
+        gid = self.model.geom(geom).id
+        force = np.zeros(3)
+        if self.data.ncon:
+            pairs = self.data.contact.geom
+            wrench = np.zeros(6)
+            for i in np.flatnonzero((pairs == gid).any(axis=1)):
+                con = self.data.contact[i]
+                mujoco.mj_contactForce(self.model, self.data, int(i), wrench)
+                f = con.frame.reshape(3, 3).T @ wrench[:3]  # on geom2 from geom1
+                force += f if int(con.geom2) == gid else -f
+        self._geom_force[geom] = (float(self.data.time), force)
+        return force
 
     def _compute_contact_forces(self) -> dict[str, np.ndarray]:
         out = {g: np.zeros(3) for g in self.names.FOOT_GEOMS + self.names.HAND_GEOMS}
@@ -498,7 +523,7 @@ class ClosedLoop:
             return limb
         o = self.options
         normal = phase.normal / np.linalg.norm(phase.normal)
-        force = float(self.contact_forces().get(contact.name, np.zeros(3)) @ normal)
+        force = float(self.contact_force(contact.name) @ normal)
         offset = hand_press_offset(self._press_offset.get(contact.name, 0.0), force,
                                    o.hand_force_target, o.hand_force_gain, o.ik_period,
                                    o.hand_force_max_offset)
@@ -552,15 +577,12 @@ class ClosedLoop:
         if plan is None or plan.alpha is None:
             return
         duration = self.scenario.duration
-        forces: dict[str, np.ndarray] | None = None
         for index, contact in enumerate(self.scenario.contact_plan.contacts):
             if contact.kind != "point":
                 continue
             phase = contact.active_phase(self.t, duration)
             if phase is None:
                 continue
-            if forces is None:
-                forces = self.contact_forces()
             k = int(np.clip(np.rint((self.t - plan.times[0]) / self.scenario.dt), 0,
                             plan.num_steps))
             owner = self.last_update.horizon.contacts.contact_of_point \
@@ -571,7 +593,7 @@ class ClosedLoop:
             normal = phase.normal / np.linalg.norm(phase.normal)
             planned = float(plan.alpha[k, col] * (plan.com[k] - phase.position) @ normal)
             # The hand contacts' geoms are named as the contacts (models.constants).
-            measured = float(forces.get(contact.name, np.zeros(3)) @ normal)
+            measured = float(self.contact_force(contact.name) @ normal)
             self.metrics.hand_force.setdefault(contact.name, []).append(
                 (self.t, planned, measured))
 

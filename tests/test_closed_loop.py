@@ -211,3 +211,15 @@ def test_closed_loop_table_sets_ik_options_and_rejects_unknown_keys() -> None:
         loop_options_for(replace(scenario, closed_loop={"ik": {"no_such_weight": 1.0}}))
     with pytest.raises(ScenarioError, match="closed_loop.no_such_setting"):
         loop_options_for(replace(scenario, closed_loop={"no_such_setting": 1.0}))
+
+
+def test_one_geoms_contact_force_is_the_sum_over_all_contacts() -> None:
+    import mujoco
+
+    loop = ClosedLoop(load_run_scenario("walk"), "aqp")
+    for _ in range(100):  # 0.2 s: the feet settle on the floor
+        mujoco.mj_step(loop.model, loop.data)
+    every = loop._compute_contact_forces()
+    for geom in ("left_foot", "right_foot", "right_hand"):
+        np.testing.assert_array_equal(loop.contact_force(geom), every[geom])
+    assert every["left_foot"][2] > 100.0 and not every["right_hand"].any()
