@@ -87,6 +87,12 @@ class MpcOptions:
             its front edge on the toe edge, in [m] (``None``: the foot unchanged).
         toe_off_reach: How much higher above that foot the CoM may be at the end of the
             toe-off (``max_height_above_lowest_support``), in [m], minimum jerk over it.
+        hold_sole_size: ``(length, width)`` of the rectangle contacts in the holding
+            horizons after the scenario's end, in [m] (``None``: the scenario's). A
+            closed-loop scenario's feet smaller than the soles are a margin for the walk;
+            standing at the end, a CoM that ended behind the small feet (a foot landed
+            short) is still over the real soles, and only they let a hard-constrained
+            planner bring it forward.
     """
 
     horizon_steps: int = 16
@@ -103,6 +109,7 @@ class MpcOptions:
     toe_off_pivot: float = 0.1415
     toe_off_support: tuple[float, float] | None = None
     toe_off_reach: float = 0.0
+    hold_sole_size: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.horizon_steps < 2:
@@ -113,6 +120,10 @@ class MpcOptions:
                                     != 2 or min(self.near_sole_size) <= 0.0):
             raise InputError("mpc: near_steps > 0 needs near_sole_size = [length, width] "
                              f"> 0, got {self.near_sole_size}")
+        if self.hold_sole_size is not None and (len(self.hold_sole_size) != 2
+                                                or min(self.hold_sole_size) <= 0.0):
+            raise InputError("mpc: hold_sole_size must be [length, width] > 0, got "
+                             f"{self.hold_sole_size}")
 
 
 @dataclass(frozen=True)
@@ -172,6 +183,14 @@ def toe_off_horizon(horizon: Horizon, plan: ContactPlan, duration: float,
     return replace(horizon, contacts=replace(c, points=points), reach_offsets=offsets)
 
 
+def _resized(plan: ContactPlan, size: tuple[float, float] | None) -> ContactPlan:
+    """``plan`` with every rectangle contact of ``size`` (length, width), same centres."""
+    length, width = size or (0.0, 0.0)
+    new = (float(length), float(width))
+    return replace(plan, contacts=tuple(replace(c, size=new) if c.kind == "rectangle" else c
+                                        for c in plan.contacts))
+
+
 def hold_plan(horizon: Horizon, reason: str | None) -> Plan:
     """A plan that keeps the CoM where it is: the fallback when nothing else exists yet."""
     k = horizon.num_steps
@@ -217,11 +236,9 @@ class RecedingHorizonMpc:
                                                self.options.toe_off_min_lead)
                                 if self.options.toe_off_time > 0.0 else frozenset())
         if self.options.near_steps > 0:
-            length, width = self.options.near_sole_size or (0.0, 0.0)
-            size = (float(length), float(width))
-            plan = scenario.contact_plan
-            self._near_plan = replace(plan, contacts=tuple(
-                replace(c, size=size) if c.kind == "rectangle" else c for c in plan.contacts))
+            self._near_plan = _resized(scenario.contact_plan, self.options.near_sole_size)
+        self._hold_plan = (None if self.options.hold_sole_size is None
+                           else _resized(scenario.contact_plan, self.options.hold_sole_size))
 
     def terminal_target(self, t_end: float) -> FloatArray:
         """The derived ``x_f`` at ``t_end`` (see the module docstring), in [m]."""
@@ -237,6 +254,10 @@ class RecedingHorizonMpc:
             self.guide = self.planner.solve(horizon)
         except (SolverError, InfeasibleError):
             self.guide = None  # fall back on the scenario's final position
+
+    def holding(self, t: float) -> bool:
+        """Whether the tick at ``t`` solves a holding horizon (less than 2 steps remain)."""
+        return int(round((self.scenario.duration - t) / self.scenario.dt)) < 2
 
     def horizon_at(self, t: float, position: FloatArray, velocity: FloatArray,
                    acceleration: FloatArray | None) -> Horizon:
@@ -255,6 +276,9 @@ class RecedingHorizonMpc:
         else:
             horizon = sub_horizon(sc, t, k, position, velocity, sc.com_final_position,
                                   acceleration, self.mass, terminal_velocity_zero=True)
+            if self._hold_plan is not None:
+                points = self._hold_plan.sample(horizon.times).points
+                return replace(horizon, contacts=replace(horizon.contacts, points=points))
         return self._toe_off(self._relax_near_steps(horizon))
 
     def _toe_off(self, horizon: Horizon) -> Horizon:
@@ -297,7 +321,7 @@ class RecedingHorizonMpc:
             warm = None
         reason: str | None = None
         planner = (self.hold_planner if self.hold_planner is not None
-                   and t >= self.scenario.duration - 1e-9 else self.planner)
+                   and self.holding(t) else self.planner)
         start = time.perf_counter()
         plan: Plan | None = None
         try:

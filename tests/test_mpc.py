@@ -144,9 +144,10 @@ def test_near_steps_settings_are_checked(kwargs: dict) -> None:
         MpcOptions(**kwargs)
 
 
-def test_the_hold_planner_solves_from_the_scenario_end_only() -> None:
-    # hold_planner: the holding horizons after the end have a planner of their own; the
-    # guide and every tick before the end use the scenario's.
+def test_the_hold_planner_solves_the_holding_horizons_only() -> None:
+    # hold_planner: the holding horizons (from the tick whose horizon would have less than
+    # 2 steps before the end) have a planner of their own; the guide and the other ticks
+    # use the scenario's.
     calls: list[tuple[str, float]] = []
 
     class Recording(AqpPlanner):
@@ -167,5 +168,25 @@ def test_the_hold_planner_solves_from_the_scenario_end_only() -> None:
         sample = mpc.reference((tick + 1) * sc.dt)
         state = (sample.position, sample.velocity)
     labels = [label for label, _ in calls]
-    assert labels == ["walk"] * 46 + ["hold"] * 2  # the guide, then ticks 0 .. 4.4 s
-    assert [round(t, 1) for label, t in calls if label == "hold"] == [4.5, 4.6]
+    assert labels == ["walk"] * 45 + ["hold"] * 3  # the guide, ticks 0 .. 4.3 s; 4.4 .. 4.6 s
+    assert [round(t, 1) for label, t in calls if label == "hold"] == [4.4, 4.5, 4.6]
+
+
+def test_hold_sole_size_resizes_the_feet_of_the_holding_horizons_only() -> None:
+    from mcwalk.errors import InputError
+
+    sc = load_scenario("walk")
+    mpc = RecedingHorizonMpc(sc, AqpPlanner(), sc.mass or 0.0,
+                             MpcOptions(hold_sole_size=(0.4, 0.2)))
+    x, v = sc.com_final_position, np.zeros(3)
+    left = np.flatnonzero(np.array(mpc.horizon_at(0.0, x, v, None).contacts.contact_of_point)
+                          == 0)
+    for t, holding in ((4.3, False), (4.4, True), (4.8, True)):
+        assert mpc.holding(t) == holding
+        points = mpc.horizon_at(t, x, v, None).contacts.points[:, left]
+        extent = np.ptp(points[-1, :, :2], axis=0)
+        size = (0.4, 0.2) if holding else sc.contact_plan.contacts[0].size
+        np.testing.assert_allclose(extent, size, atol=1e-12)
+        np.testing.assert_allclose(points[-1].mean(axis=0)[:2], [0.85, 0.1], atol=1e-12)
+    with pytest.raises(InputError, match="hold_sole_size"):
+        MpcOptions(hold_sole_size=(0.2, 0.0))
