@@ -273,15 +273,19 @@ class LimbMotion:
         normal = (1.0 - w) * a.normal + w * b.normal
         return rotation_from_normal(normal, (1.0 - w) * a.yaw + w * b.yaw)
 
+    def hand_frame(self, phase: Phase) -> tuple[FloatArray, FloatArray]:
+        """A hand phase's unit normal and hand frame (:func:`hand_rotation`), built once."""
+        frame = self._hand_frames.get(id(phase))
+        if frame is None:
+            n = phase.normal / np.linalg.norm(phase.normal)
+            frame = self._hand_frames[id(phase)] = (n, hand_rotation(n))
+        return frame
+
     def _hand(self, contact: Contact, t: float) -> LimbTarget | None:
         o = self.options
         for phase in contact.phases:
             if phase.start - o.approach_time <= t <= phase.end + o.approach_time:
-                frame = self._hand_frames.get(id(phase))
-                if frame is None:
-                    n = phase.normal / np.linalg.norm(phase.normal)
-                    frame = self._hand_frames[id(phase)] = (n, hand_rotation(n))
-                n, rotation = frame
+                n, rotation = self.hand_frame(phase)
                 if phase.start < t < phase.end or (phase.start <= TIME_EPS and t <= phase.end):
                     depth = o.hand_radius - o.press_depth
                     return LimbTarget(phase.position + depth * n, rotation, True)

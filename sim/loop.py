@@ -523,13 +523,14 @@ class ClosedLoop:
             self._press_offset.pop(contact.name, None)
             return limb
         o = self.options
-        normal = phase.normal / np.linalg.norm(phase.normal)
+        normal = self.limbs.hand_frame(phase)[0]
         force = float(self.contact_force(contact.name) @ normal)
         offset = hand_press_offset(self._press_offset.get(contact.name, 0.0), force,
                                    o.hand_force_target, o.hand_force_gain, o.ik_period,
                                    o.hand_force_max_offset)
         self._press_offset[contact.name] = offset
-        return replace(limb, position=limb.position - offset * normal)
+        return LimbTarget(limb.position - offset * normal, limb.rotation, limb.in_contact,
+                          limb.swing_phase)
 
     def mpc_tick(self) -> MpcUpdate:
         """Solve the MPC from the measured CoM."""
