@@ -190,3 +190,44 @@ def test_hold_sole_size_resizes_the_feet_of_the_holding_horizons_only() -> None:
         np.testing.assert_allclose(points[-1].mean(axis=0)[:2], [0.85, 0.1], atol=1e-12)
     with pytest.raises(InputError, match="hold_sole_size"):
         MpcOptions(hold_sole_size=(0.2, 0.0))
+
+
+@pytest.mark.parametrize("with_jerk", [False, True])
+def test_sample_plan_equals_its_vector_statement_to_the_last_bit(with_jerk: bool) -> None:
+    # sample_plan runs on Python floats for speed; the same IEEE operations in the same
+    # order as this NumPy statement of it, hence the same digits.
+    from mcwalk.controller.plan import Plan, SolveStats
+    from mcwalk.controller.trajectory import _node_velocity
+
+    rng = np.random.default_rng(3)
+    k, dt = 16, 0.1
+    plan = Plan(times=1.3 + dt * np.arange(k + 1), com=rng.normal(size=(k + 1, 3)),
+                com_vel=rng.normal(size=(k + 1, 3)), com_acc=rng.normal(size=(k + 1, 3)),
+                alpha=None, jerk=rng.normal(size=(k, 3)) if with_jerk else None,
+                stats=SolveStats(planner="test", status="test", feasible=True, qp_solves=0,
+                                 iterations=0, solve_ms=0.0, objective_history=()),
+                acc_defined=np.ones(k + 1, dtype=bool))
+    for t in rng.uniform(1.25, 2.85, size=200):
+        dt_ = float(plan.times[1] - plan.times[0])
+        tau_all = max(float(t) - float(plan.times[0]), 0.0)
+        i = min(int(tau_all // dt_), k - 1)
+        tau = tau_all - i * dt_
+        if plan.jerk is not None:
+            x, v, a, j = plan.com[i], plan.com_vel[i], plan.com_acc[i], plan.jerk[i]
+            want = (x + v * tau + a * tau**2 / 2 + j * tau**3 / 6,
+                    v + a * tau + j * tau**2 / 2, a + j * tau)
+        else:
+            x0, x1 = plan.com[i], plan.com[i + 1]
+            m0, m1 = _node_velocity(plan, i, dt_), _node_velocity(plan, i + 1, dt_)
+            s = tau / dt_
+            h = (2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2,
+                 s**3 - s**2)
+            d = (6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s)
+            e = (12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2)
+            want = (h[0] * x0 + h[1] * dt_ * m0 + h[2] * x1 + h[3] * dt_ * m1,
+                    (d[0] * x0 + d[1] * dt_ * m0 + d[2] * x1 + d[3] * dt_ * m1) / dt_,
+                    (e[0] * x0 + e[1] * dt_ * m0 + e[2] * x1 + e[3] * dt_ * m1) / dt_**2)
+        got = sample_plan(plan, float(t))
+        for value, expected in zip((got.position, got.velocity, got.acceleration), want,
+                                   strict=True):
+            np.testing.assert_array_equal(value, expected)
