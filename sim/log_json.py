@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import orjson
 
 
 def vec3(v: Sequence[float] | np.ndarray) -> dict[str, float]:
@@ -33,7 +34,21 @@ _ENCODER = json.JSONEncoder(allow_nan=False, separators=(",", ":"), check_circul
 
 
 def dumps(obj: dict[str, Any]) -> bytes:
-    """Compact JSON; NaN and inf become ``null`` (JSON has neither; Foxglove rejects them)."""
+    """Compact JSON; NaN and inf become ``null`` (JSON has neither; Foxglove rejects them).
+
+    Encoded by orjson (which writes non-finite floats as ``null`` itself, and NumPy arrays
+    and scalars as lists and numbers); what it refuses (e.g. an object it does not know)
+    goes through the standard library's encoder, which raises as it always did.
+    """
+    try:
+        return orjson.dumps(obj, option=orjson.OPT_SERIALIZE_NUMPY)
+    except TypeError:
+        pass
+    return stdlib_dumps(obj)
+
+
+def stdlib_dumps(obj: dict[str, Any]) -> bytes:
+    """:func:`dumps` with the standard library's encoder (the fallback, and its test oracle)."""
     try:
         text = _ENCODER.encode(obj)
     except ValueError:

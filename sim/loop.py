@@ -208,6 +208,7 @@ class ClosedLoop:
         self._forces: dict[str, np.ndarray] | None = None
         self._forces_time = -1.0
         self._geom_force: dict[str, tuple[float, np.ndarray]] = {}  # contact_force's cache
+        self._contact_geom_ids: dict[int, str] | None = None  # the soles' and hands' geoms
         self._foot_yaw: dict[str, float] = {}  # contact name -> latched yaw, in [rad]
         self._swing_yaw_offset: dict[str, float] = {}  # at lift-off: latched - planned
         self._hand_cmd: dict[str, np.ndarray] = {}
@@ -260,28 +261,31 @@ class ClosedLoop:
         gid = self.model.geom(geom).id
         force = np.zeros(3)
         if self.data.ncon:
-            pairs = self.data.contact.geom
+            contacts = self.data.contact
+            pairs, frames = contacts.geom, contacts.frame
             wrench = np.zeros(6)
             for i in np.flatnonzero((pairs == gid).any(axis=1)):
-                con = self.data.contact[i]
                 mujoco.mj_contactForce(self.model, self.data, int(i), wrench)
-                f = con.frame.reshape(3, 3).T @ wrench[:3]  # on geom2 from geom1
-                force += f if int(con.geom2) == gid else -f
+                f = frames[i].reshape(3, 3).T @ wrench[:3]  # on geom2 from geom1
+                force += f if int(pairs[i, 1]) == gid else -f
         self._geom_force[geom] = (float(self.data.time), force)
         return force
 
     def _compute_contact_forces(self) -> dict[str, np.ndarray]:
         out = {g: np.zeros(3) for g in self.names.FOOT_GEOMS + self.names.HAND_GEOMS}
-        ids = {self.model.geom(g).id: g for g in out}
+        if self._contact_geom_ids is None:
+            self._contact_geom_ids = {self.model.geom(g).id: g for g in out}
+        ids = self._contact_geom_ids
+        if self.data.ncon == 0:
+            return out
+        contacts = self.data.contact
+        pairs = contacts.geom  # (ncon, 2), in contact order
+        frames = contacts.frame
         wrench = np.zeros(6)
-        for i in range(self.data.ncon):
-            con = self.data.contact[i]
-            g1, g2 = int(con.geom1), int(con.geom2)
-            if g1 not in ids and g2 not in ids:
-                continue
-            mujoco.mj_contactForce(self.model, self.data, i, wrench)
-            frame = con.frame.reshape(3, 3)
-            force = frame.T @ wrench[:3]  # force on geom2 from geom1, world frame
+        for i in np.flatnonzero(self._limb_geom[pairs].any(axis=1)):
+            g1, g2 = int(pairs[i, 0]), int(pairs[i, 1])
+            mujoco.mj_contactForce(self.model, self.data, int(i), wrench)
+            force = frames[i].reshape(3, 3).T @ wrench[:3]  # on geom2 from geom1, world
             if g2 in ids:
                 out[ids[g2]] += force
             if g1 in ids:

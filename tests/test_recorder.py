@@ -305,3 +305,20 @@ def _obj_cube() -> bytes:
 def test_bench_recorder_returns_ms_per_tick() -> None:
     ms = bench_recorder(20)
     assert 0.0 < ms < 100.0
+
+
+def test_json_messages_parse_as_the_standard_librarys_and_drop_non_finite_floats() -> None:
+    import json
+
+    import numpy as np
+
+    from mcwalk.sim.log_json import dumps, stdlib_dumps
+
+    rng = np.random.default_rng(0)
+    values = [float(rng.normal() * 10.0 ** int(e)) for e in rng.integers(-12, 12, 2000)]
+    message = {"t": 1.25, "values": values, "odd": [float("nan"), float("inf"), -1e-300],
+               "nested": {"flag": True, "name": "left_foot", "none": None, "count": 3}}
+    fast, slow = json.loads(dumps(message)), json.loads(stdlib_dumps(message))
+    assert fast == slow and fast["values"] == values  # every float round-trips exactly
+    assert fast["odd"][:2] == [None, None]
+    assert json.loads(dumps({1: np.float64(0.5)})) == {"1": 0.5}  # the fallback's int keys
