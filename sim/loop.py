@@ -409,7 +409,8 @@ class ClosedLoop:
     def _settle_offset(self) -> np.ndarray:
         """The settle time's CoM target offset (see ``settle_com_offset_tau``), in [m]."""
         o = self.options
-        gap = self.ik.configuration.data.subtree_com[1][:2] - self.com[:2]
+        root = int(self.model.jnt_bodyid[0])  # the free joint's body: the robot's subtree
+        gap = self.ik.configuration.data.subtree_com[root][:2] - self.com[:2]
         w = o.ik_period / (o.settle_com_offset_tau + o.ik_period)
         self._com_offset += w * (gap - self._com_offset)
         return np.clip(self._com_offset, -o.settle_com_offset_max, o.settle_com_offset_max)

@@ -97,13 +97,14 @@ def test_settle_offset_follows_the_gap_between_ik_and_measured_com_within_its_bo
 
     from mcwalk.sim.loop_options import LoopOptions
 
-    subtree = np.zeros((2, 3))
+    subtree = np.zeros((2, 3))  # body 1: the free joint's
     loop = SimpleNamespace(
         options=LoopOptions(ik_period=0.004, settle_com_offset_tau=0.2,
                             settle_com_offset_max=0.05),
         ik=SimpleNamespace(configuration=SimpleNamespace(data=SimpleNamespace(
             subtree_com=subtree))),
-        com=np.array([0.30, 0.0, 0.66]), _com_offset=np.zeros(2))
+        com=np.array([0.30, 0.0, 0.66]), _com_offset=np.zeros(2),
+        model=SimpleNamespace(jnt_bodyid=np.array([1])))
     subtree[1] = [0.32, -0.10, 0.66]  # the IK's CoM 2 cm ahead, 10 cm to the right
     w = 0.004 / 0.204
     first = ClosedLoop._settle_offset(loop)  # type: ignore[arg-type]
