@@ -78,6 +78,11 @@ class Phase:
         """``rotation_contact_to_world``, shape (3, 3) (computed once)."""
         return rotation_from_normal(self.normal, self.yaw)
 
+    @cached_property
+    def unit_normal(self) -> FloatArray:
+        """:attr:`normal` normalized (computed once: a hand-built phase may not be)."""
+        return self.normal / np.linalg.norm(self.normal)
+
 
 @dataclass(frozen=True)
 class Contact:
@@ -123,11 +128,6 @@ class Contact:
     def phase_vertices(self) -> tuple[FloatArray, ...]:
         """:meth:`vertices_in_world` of every phase, in phase order (computed once)."""
         return tuple(self.vertices_in_world(p) for p in self.phases)
-
-    @cached_property
-    def phase_normals(self) -> tuple[FloatArray, ...]:
-        """The unit surface normal of every phase, in phase order (computed once)."""
-        return tuple(p.normal / np.linalg.norm(p.normal) for p in self.phases)
 
     def vertices_in_world(self, phase: Phase) -> FloatArray:
         """The contact points of ``phase`` in the world frame, shape (num_points, 3), in [m]."""
@@ -255,16 +255,15 @@ class ContactPlan:
         offset = 0
         for contact, count in zip(self.contacts, per_contact, strict=True):
             cols = slice(offset, offset + count)
-            vertices, unit_normals = contact.phase_vertices, contact.phase_normals  # once
+            vertices = contact.phase_vertices  # computed once per contact
             index = {id(p): i for i, p in enumerate(contact.phases)}
             for k, t in enumerate(clamped):
                 phase = contact.active_phase(float(t), self.duration)
                 is_active = phase is not None
                 if phase is None:
                     phase = contact.nearest_phase(float(t), self.duration)
-                j = index[id(phase)]
-                points[k, cols] = vertices[j]
-                normals[k, cols] = unit_normals[j]
+                points[k, cols] = vertices[index[id(phase)]]
+                normals[k, cols] = phase.unit_normal
                 active[k, cols] = is_active
                 if is_active and contact.kind == "rectangle":
                     foot_z_sum[k] += phase.position[2]

@@ -184,9 +184,9 @@ class LimbMotion:
         self.options = o = options or LimbMotionOptions()
         self._toe_off: frozenset[tuple[str, int]] = (
             toe_off_phases(plan, o.toe_off_min_lead) if o.toe_off_time > 0.0 else frozenset())
-        # Each hand phase's unit normal and hand frame, built once (at the IK's rate they
-        # cost a fifth of a tick).
-        self._hand_frames: dict[int, tuple[FloatArray, FloatArray]] = {}
+        # Each hand phase's hand frame, built once (at the IK's rate it cost a fifth of
+        # the targets' time).
+        self._hand_frames: dict[int, FloatArray] = {}
 
     def target(self, contact: Contact, t: float,
                toe_off_scale: float = 1.0) -> LimbTarget | None:
@@ -273,19 +273,18 @@ class LimbMotion:
         normal = (1.0 - w) * a.normal + w * b.normal
         return rotation_from_normal(normal, (1.0 - w) * a.yaw + w * b.yaw)
 
-    def hand_frame(self, phase: Phase) -> tuple[FloatArray, FloatArray]:
-        """A hand phase's unit normal and hand frame (:func:`hand_rotation`), built once."""
+    def hand_frame(self, phase: Phase) -> FloatArray:
+        """A hand phase's hand frame (:func:`hand_rotation` of its normal), built once."""
         frame = self._hand_frames.get(id(phase))
         if frame is None:
-            n = phase.normal / np.linalg.norm(phase.normal)
-            frame = self._hand_frames[id(phase)] = (n, hand_rotation(n))
+            frame = self._hand_frames[id(phase)] = hand_rotation(phase.unit_normal)
         return frame
 
     def _hand(self, contact: Contact, t: float) -> LimbTarget | None:
         o = self.options
         for phase in contact.phases:
             if phase.start - o.approach_time <= t <= phase.end + o.approach_time:
-                n, rotation = self.hand_frame(phase)
+                n, rotation = phase.unit_normal, self.hand_frame(phase)
                 if phase.start < t < phase.end or (phase.start <= TIME_EPS and t <= phase.end):
                     depth = o.hand_radius - o.press_depth
                     return LimbTarget(phase.position + depth * n, rotation, True)

@@ -255,16 +255,20 @@ class RecedingHorizonMpc:
         except (SolverError, InfeasibleError):
             self.guide = None  # fall back on the scenario's final position
 
+    def _remaining_steps(self, t: float) -> int:
+        """Planner steps from ``t`` to the scenario's end."""
+        return int(round((self.scenario.duration - t) / self.scenario.dt))
+
     def holding(self, t: float) -> bool:
         """Whether the tick at ``t`` solves a holding horizon (less than 2 steps remain)."""
-        return int(round((self.scenario.duration - t) / self.scenario.dt)) < 2
+        return self._remaining_steps(t) < 2
 
     def horizon_at(self, t: float, position: FloatArray, velocity: FloatArray,
                    acceleration: FloatArray | None) -> Horizon:
         """The problem solved at tick time ``t`` from the given CoM state."""
         sc = self.scenario
         k = self.options.horizon_steps
-        remaining = int(round((sc.duration - t) / sc.dt))
+        remaining = self._remaining_steps(t)
         if remaining >= k:
             free = False if self.options.free_intermediate_end_velocity else None
             horizon = sub_horizon(sc, t, k, position, velocity,

@@ -216,6 +216,23 @@ class WholeBodyIk:
             scaled = {k: v * o.velocity_limit_scale for k, v in velocity_limits.items()}
             self.limits.append(_ConstantVelocityLimit(model, scaled))
 
+    def _set_limb_target(self, name: str, task: mink.FrameTask, target: LimbTarget) -> None:
+        """Set ``task``'s target to ``target``, reusing what is unchanged since the last step.
+
+        A stance foot's target stays the same for many steps, a pressing hand's rotation
+        too: the SE3 is not rebuilt for the first, the SO3 not for the second.
+        """
+        last = self._limb_target.get(name)
+        so3 = None
+        if last is not None and np.array_equal(last[1], target.rotation):
+            if np.array_equal(last[0], target.position):
+                return
+            so3 = last[2]
+        if so3 is None:
+            so3 = mink.SO3.from_matrix(target.rotation)
+        self._limb_target[name] = (target.position.copy(), target.rotation.copy(), so3)
+        task.set_target(mink.SE3.from_rotation_and_translation(so3, target.position))
+
     def step(self, qpos_measured: FloatArray, targets: IkTargets, dt: float) -> FloatArray:
         """One IK step: re-anchor the base, solve, integrate; returns the commanded ``qpos``.
 
@@ -256,18 +273,7 @@ class WholeBodyIk:
                     task.set_position_cost(o.hand_position_cost)
                     task.set_orientation_cost([0.0, o.hand_orientation_cost,
                                                o.hand_orientation_cost])
-            last = self._limb_target.get(name)
-            same_rotation = last is not None and np.array_equal(last[1], target.rotation)
-            if not (same_rotation and last is not None
-                    and np.array_equal(last[0], target.position)):
-                # A stance foot's target stays the same for many steps, a pressing hand's
-                # rotation too: build them once.
-                so3 = last[2] if same_rotation and last is not None else mink.SO3.from_matrix(
-                    target.rotation)
-                self._limb_target[name] = (target.position.copy(), target.rotation.copy(),
-                                           so3)
-                task.set_target(mink.SE3.from_rotation_and_translation(so3,
-                                                                       target.position))
+            self._set_limb_target(name, task, target)
             tasks.append(task)
         if targets.anchor_full:
             self.base_task.set_target_from_configuration(self.configuration)

@@ -188,7 +188,8 @@ class ClosedLoop:
         self.metrics = RunMetrics()
         self._limb_geom = np.zeros(self.model.ngeom, dtype=bool)  # soles and hands
         limb_geoms = names.FOOT_GEOMS + names.HAND_GEOMS
-        self._limb_geom[[self.model.geom(g).id for g in limb_geoms]] = True
+        self._limb_geom_names = {self.model.geom(g).id: g for g in limb_geoms}
+        self._limb_geom[list(self._limb_geom_names)] = True
         self._last_free = 0.0
         self.fell: str | None = None
         self.com = np.zeros(3)
@@ -208,7 +209,7 @@ class ClosedLoop:
         self._forces: dict[str, np.ndarray] | None = None
         self._forces_time = -1.0
         self._geom_force: dict[str, tuple[float, np.ndarray]] = {}  # contact_force's cache
-        self._contact_geom_ids: dict[int, str] | None = None  # the soles' and hands' geoms
+        self._geom_selection: dict[str, tuple[dict[int, str], np.ndarray]] = {}  # its masks
         self._foot_yaw: dict[str, float] = {}  # contact name -> latched yaw, in [rad]
         self._swing_yaw_offset: dict[str, float] = {}  # at lift-off: latched - planned
         self._hand_cmd: dict[str, np.ndarray] = {}
@@ -250,46 +251,46 @@ class ClosedLoop:
     def contact_force(self, geom: str) -> np.ndarray:
         """Measured force of the world on one contact geom, world frame, in [N].
 
-        The same sum as :meth:`contact_forces` over the contacts of that geom only (a hand's
-        force feedback and the summary's hand forces need no more at each IK tick).
+        :meth:`contact_forces`'s sum over that geom's contacts only (a hand's force
+        feedback and the summary's hand forces need no more at each IK tick).
         """
         if self._forces_time == self.data.time and self._forces is not None:
             return self._forces[geom]
         cached = self._geom_force.get(geom)
         if cached is not None and cached[0] == self.data.time:
             return cached[1]
-        gid = self.model.geom(geom).id
-        force = np.zeros(3)
-        if self.data.ncon:
-            contacts = self.data.contact
-            pairs, frames = contacts.geom, contacts.frame
-            wrench = np.zeros(6)
-            for i in np.flatnonzero((pairs == gid).any(axis=1)):
-                mujoco.mj_contactForce(self.model, self.data, int(i), wrench)
-                f = frames[i].reshape(3, 3).T @ wrench[:3]  # on geom2 from geom1
-                force += f if int(pairs[i, 1]) == gid else -f
+        selection = self._geom_selection.get(geom)
+        if selection is None:
+            gid = self.model.geom(geom).id
+            mask = np.zeros(self.model.ngeom, dtype=bool)
+            mask[gid] = True
+            selection = self._geom_selection[geom] = ({gid: geom}, mask)
+        force = self._forces_on(*selection)[geom]
         self._geom_force[geom] = (float(self.data.time), force)
         return force
 
     def _compute_contact_forces(self) -> dict[str, np.ndarray]:
-        out = {g: np.zeros(3) for g in self.names.FOOT_GEOMS + self.names.HAND_GEOMS}
-        if self._contact_geom_ids is None:
-            self._contact_geom_ids = {self.model.geom(g).id: g for g in out}
-        ids = self._contact_geom_ids
+        return self._forces_on(self._limb_geom_names, self._limb_geom)
+
+    def _forces_on(self, names: dict[int, str], mask: np.ndarray) -> dict[str, np.ndarray]:
+        """The world's force on each geom of ``names`` (id -> name), in [N].
+
+        Summed in contact order over the contacts that ``mask`` (per geom id) selects.
+        """
+        out = {name: np.zeros(3) for name in names.values()}
         if self.data.ncon == 0:
             return out
         contacts = self.data.contact
-        pairs = contacts.geom  # (ncon, 2), in contact order
-        frames = contacts.frame
+        pairs, frames = contacts.geom, contacts.frame  # (ncon, 2), (ncon, 9)
         wrench = np.zeros(6)
-        for i in np.flatnonzero(self._limb_geom[pairs].any(axis=1)):
+        for i in np.flatnonzero(mask[pairs].any(axis=1)):
             g1, g2 = int(pairs[i, 0]), int(pairs[i, 1])
             mujoco.mj_contactForce(self.model, self.data, int(i), wrench)
             force = frames[i].reshape(3, 3).T @ wrench[:3]  # on geom2 from geom1, world
-            if g2 in ids:
-                out[ids[g2]] += force
-            if g1 in ids:
-                out[ids[g1]] -= force
+            if g2 in names:
+                out[names[g2]] += force
+            if g1 in names:
+                out[names[g1]] -= force
         return out
 
     # ------------------------------------------------------------------ control
@@ -528,7 +529,7 @@ class ClosedLoop:
             self._press_offset.pop(contact.name, None)
             return limb
         o = self.options
-        normal = self.limbs.hand_frame(phase)[0]
+        normal = phase.unit_normal
         force = float(self.contact_force(contact.name) @ normal)
         offset = hand_press_offset(self._press_offset.get(contact.name, 0.0), force,
                                    o.hand_force_target, o.hand_force_gain, o.ik_period,
@@ -597,7 +598,7 @@ class ClosedLoop:
             if owner is None or owner.shape[0] != plan.alpha.shape[1]:
                 continue
             col = int(np.flatnonzero(owner == index)[0])
-            normal = phase.normal / np.linalg.norm(phase.normal)
+            normal = phase.unit_normal
             planned = float(plan.alpha[k, col] * (plan.com[k] - phase.position) @ normal)
             # The hand contacts' geoms are named as the contacts (models.constants).
             measured = float(self.contact_force(contact.name) @ normal)
