@@ -63,6 +63,9 @@ class Scenario:
         source: Where it was loaded from (a path or ``builtin:NAME``).
         mass: Robot mass in [kg], or ``None`` to take it from the robot model.
         robot_variant: Name of the actuator variant of the model (``default``...).
+        hand_pad: Thickness of the compliant pad on each hand, in [m] (``[robot]
+            hand_pad``; 0: the bare rigid hand sphere). See
+            :data:`mcwalk.models.constants.HAND_PAD_IMPEDANCE`.
         gravity: Gravity vector, in [m/s^2], shape (3,).
         dt: Planner time step, in [s].
         duration: Duration, in [s], a multiple of ``dt``.
@@ -107,6 +110,7 @@ class Scenario:
     planner_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     closed_loop: Mapping[str, Any] = field(default_factory=dict)
     max_height_above_lowest_support: float | None = None
+    hand_pad: float = 0.0
 
     @property
     def num_steps(self) -> int:
@@ -321,6 +325,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "") -> Scenario:
         source=source,
         mass=mass,
         robot_variant=robot.string("variant", default="default"),
+        hand_pad=robot.number("hand_pad", default=0.0, non_negative=True),
         gravity=r.vector("gravity", default=[0.0, 0.0, -9.81]),
         dt=dt,
         duration=duration,

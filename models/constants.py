@@ -56,6 +56,14 @@ SOLE_CENTER_IN_URDF_SOLE: Final = (0.0595, 0.0073, 0.0)
 #: Hand collision sphere: centre in the wrist body (``l_wrist``/``r_wrist``), radius, [m].
 HAND_SPHERE_CENTER_IN_WRIST: Final = (0.065, 0.0, 0.0)
 HAND_SPHERE_RADIUS: Final = 0.04
+#: A scenario's compliant hand pad (``[robot] hand_pad``, its thickness ``h``) is the hand
+#: geom's contact ``margin`` ``h`` with ``solimp = (d0, dwidth, h, midpoint, power)``: the
+#: world pushes on the hand from ``h`` off the rigid sphere on, with an impedance rising
+#: from ``d0`` at the pad's surface to ``dwidth`` (MuJoCo's default, the rigid contact's)
+#: once the pad is fully compressed (beyond, the rigid contact). The pad is not drawn.
+HAND_PAD_IMPEDANCE: Final = (0.0, 0.95)
+#: ``solimp``'s midpoint and power for the pad (MuJoCo's defaults).
+HAND_PAD_SOLIMP_SHAPE: Final = (0.5, 2.0)
 
 #: Geom groups (MuJoCo viewer toggles): visual meshes and collision geometry.
 VISUAL_GROUP: Final = 2

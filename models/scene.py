@@ -116,6 +116,17 @@ def _place_robot(root: ET.Element, scenario: Scenario | None) -> None:
     body.insert(1, camera)
 
 
+def _hand_pads(root: ET.Element, thickness: float) -> None:
+    """Give each hand geom a compliant pad ``thickness`` thick (see ``HAND_PAD_IMPEDANCE``)."""
+    solimp = (*c.HAND_PAD_IMPEDANCE, thickness, *c.HAND_PAD_SOLIMP_SHAPE)
+    for name in c.HAND_GEOMS:
+        geom = root.find(f".//geom[@name='{name}']")
+        if geom is None:
+            raise ModelError(f"robot MJCF lacks the hand geom '{name}'")
+        geom.set("margin", num(thickness))
+        geom.set("solimp", num(solimp))
+
+
 def _scene_tree(files: RobotFiles, scenario: Scenario | None, variant: str,
                 meshdir: str) -> ET.Element:
     root = ET.parse(files.mjcf(variant)).getroot()
@@ -126,6 +137,8 @@ def _scene_tree(files: RobotFiles, scenario: Scenario | None, variant: str,
     root.set("model", f"{c.MODEL_NAME}_{scenario.name if scenario else 'floor'}")
     _world(root, scenario)
     _place_robot(root, scenario)
+    if scenario is not None and scenario.hand_pad > 0.0:
+        _hand_pads(root, scenario.hand_pad)
     return root
 
 
