@@ -738,6 +738,7 @@ class ClosedLoop:
                        "measured_mean_n": float(np.mean([r[2] for r in rows])),
                        "measured_over_planned": float(np.mean([r[2] for r in rows]))
                        / max(float(np.mean([r[1] for r in rows])), 1e-9),
+                       "measured_min_n": float(min(r[2] for r in rows)),
                        "fraction_in_contact": float(np.mean([r[2] > 0.0 for r in rows]))}
                 for name, rows in m.hand_force.items() if rows},
             "wall_split_s": {"physics": m.physics_s, "ik": m.ik_s, "mpc": m.mpc_s,

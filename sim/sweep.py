@@ -39,8 +39,8 @@ TARGET_NS = {("ds", "lateral"): 15.0, ("ss", "lateral"): 5.0,
 COLUMNS = ("scenario", "planner", "seed", "condition", "direction", "phase", "moment",
            "push_time_s", "impulse_ns", "disturbance", "loop_settings", "fell", "fall_reason",
            "sim_time_s", "wall_time_s", "com_tracking_rmse_m", "final_com_error_m",
-           "final_foot_error_m", "max_torso_yaw_deg", "targets_met", "peak_torque_ratio",
-           "mpc_failures", "error")
+           "final_foot_error_m", "max_torso_yaw_deg", "targets_met", "hand_in_contact",
+           "peak_torque_ratio", "mpc_failures", "error")
 
 #: The closed-loop targets of a run (issue 5): no fall, and at most these.
 MAX_TORSO_YAW_DEG = 10.0
@@ -61,6 +61,15 @@ def meets_targets(summary: dict[str, Any]) -> bool:
             and summary["max_torso_yaw_deg"] <= MAX_TORSO_YAW_DEG
             and summary["final_com_error_m"] <= MAX_FINAL_COM_ERROR_M
             and summary["final_foot_error_m"] <= MAX_FINAL_FOOT_ERROR_M)
+
+
+def hand_in_contact(summary: dict[str, Any]) -> float | str:
+    """The worst hand's fraction of its interval with a positive measured force.
+
+    Issue 5's hand target is 1.0 (positive throughout); ``""`` for a run without hands.
+    """
+    hands = summary.get("hand_force") or {}
+    return min((h["fraction_in_contact"] for h in hands.values()), default="")
 
 
 def push_axis(direction: str) -> str:
@@ -119,6 +128,7 @@ def run_task(task: SweepTask) -> dict[str, Any]:
         return row
     row.update({key: summary[key] for key in COLUMNS if key in summary})
     row["targets_met"] = meets_targets(summary)
+    row["hand_in_contact"] = hand_in_contact(summary)
     row["error"] = ""
     return row
 

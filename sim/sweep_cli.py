@@ -370,8 +370,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             print(f"  {name}: {c['falls']} falls in {c['runs']} runs")
         if args.neighbours:
             for name, c in _targets_by_run(rows).items():
+                hand = (f", the hand's force positive throughout at {c['hand_throughout']}"
+                        if "hand_throughout" in c else "")
                 print(f"  {name}: {c['met']} of {c['runs']} settings meet every target, "
-                      f"{c['falls']} falls")
+                      f"{c['falls']} falls{hand}")
         for path in info["plots"]:
             print(f"  plot: {path}")
         print(f"table: {table.path}")
@@ -412,6 +414,9 @@ def _tally(rows: list[dict[str, Any]], key_of: Any) -> dict[str, dict[str, int]]
         c["runs"] += 1
         c["falls"] += int(bool(row.get("fell")))
         c["met"] += int(row.get("targets_met") is True)
+        hand = row.get("hand_in_contact")
+        if hand not in (None, ""):  # a float, or its text in a resumed table
+            c["hand_throughout"] = c.get("hand_throughout", 0) + int(float(hand) >= 1.0)
     return out
 
 

@@ -36,9 +36,11 @@ def _check(summary: dict[str, Any]) -> None:
 
 
 NOT_YET = {
-    ("walk-hand", "fpp-sca"): "stands, torso yaw 6.4 deg, but the CoM ends 7.0 cm off and a "
-                              "foot 2.8 cm (4 of 6 neighbouring settings stand, none meets "
-                              "the targets: the CoM 7-16 cm off)",
+    ("walk-hand", "fpp-sca"): "stands (at all 6 neighbouring settings), the hand bears load "
+                              "throughout, but the CoM ends 6.2 cm off, a foot 4.8 cm, and "
+                              "the torso yaws 13.6 deg: its plans lean the CoM towards the "
+                              "wall on 85 N of hand force, the arm gives 42 N (see "
+                              "closed_loop/walk-hand.toml)",
     ("stairs-hand", "aqp"): "with the toe-off it stands on step 1 and puts the right foot "
                             "on step 2, short (x = 0.38-0.43 m for 0.48, across the nose); "
                             "every MPC tick from 1.6 s is unbalanced, and the robot falls "
@@ -135,27 +137,22 @@ def test_walk_hand_hand_bears_load() -> None:
     s = _run("walk-hand", "aqp")
     assert not s["fell"], s["fall_reason"]
     hand = s["hand_force"]["right_hand"]
-    # Measured: in contact 80 % of the planned interval, 42 N on average (planned: 65 N).
+    # Measured: 45 N on average (planned: 65 N), in contact throughout its interval.
     assert hand["fraction_in_contact"] >= 0.75
     assert hand["measured_mean_n"] > 10.0
     assert 0.0 < hand["measured_over_planned"] < 1.0
 
 
-@pytest.mark.parametrize("planner", [
-    pytest.param("aqp", marks=pytest.mark.xfail(strict=True, reason=(
-        "the hand's force is positive over 80 % of its interval: none in its first 0.12 s "
-        "(the real hand, off its target with the IK's base, reaches the wall late) and for "
-        "35 ms near 2.23 s (72-87 % at the 6 neighbouring settings)"))),
-    pytest.param("fpp-sca", marks=pytest.mark.xfail(strict=True, reason=(
-        "the hand's force is positive over 74 % of its interval, lost 13 times between "
-        "1.9 and 2.6 s"))),
-])
+@pytest.mark.parametrize("planner", ["aqp", "fpp-sca"])
 def test_walk_hand_hand_force_positive_throughout(planner: str) -> None:
     # The hand's target of issue 5: a positive measured normal force at every sample of
-    # its planned interval.
+    # its planned interval. Measured (the hand's 3 cm pad, its force regulated to 50 N):
+    # at least 6.7 N (aqp) and 14.1 N (fpp-sca).
     s = _run("walk-hand", planner)
     assert not s["fell"], s["fall_reason"]
-    assert s["hand_force"]["right_hand"]["fraction_in_contact"] == 1.0
+    hand = s["hand_force"]["right_hand"]
+    assert hand["fraction_in_contact"] == 1.0
+    assert hand["measured_min_n"] > 0.0
 
 
 def test_planner_sub_table_of_closed_loop_applies_to_its_planner_only() -> None:

@@ -60,8 +60,9 @@ def test_walk_hand_sets_the_hand_options_per_planner_and_walk_keeps_the_defaults
     aqp = loop_options_for(load_run_scenario("walk-hand"), "aqp")
     fpp = loop_options_for(load_run_scenario("walk-hand"), "fpp-sca")
     assert aqp.hand_force_target == pytest.approx(50.0)
+    assert fpp.hand_force_target == pytest.approx(50.0)
     assert aqp.ik.hand_orientation_cost == pytest.approx(5.0)
-    assert fpp.hand_force_target == 0.0 and fpp.ik.hand_orientation_cost == 0.0
+    assert fpp.ik.hand_orientation_cost == 0.0
     for options in (aqp, fpp):
         assert options.ik.joint_posture_cost is not None
         assert options.ik.joint_posture_cost["RShoulderYaw"] == pytest.approx(0.2)
@@ -94,3 +95,69 @@ def test_force_feedback_moves_the_hand_target_into_the_wall_during_the_phase() -
     assert after is not None and expected is not None
     np.testing.assert_allclose(after.position, expected.position, atol=1e-12)
     assert "right_hand" not in loop._press_offset
+
+
+def _hand_near_the_wall(pad: float, gap: float) -> tuple[int, float]:
+    """walk-hand's robot with its right hand sphere ``gap`` off the wall's face: the number
+    of hand-wall contacts and the hand's normal force after a few physics steps."""
+    import dataclasses
+
+    from mcwalk.models import constants as names
+    from mcwalk.models import load_model
+
+    scenario = dataclasses.replace(load_run_scenario("walk-hand"), hand_pad=pad)
+    model = load_model(scenario, variant=scenario.robot_variant)
+    model.opt.gravity[:] = 0.0  # the robot floats, and only its right hand touches anything
+    hand = model.geom(names.RIGHT_HAND_GEOM).id
+    robot = model.body_rootid[model.geom_bodyid] != 0
+    model.geom_contype[robot & (np.arange(model.ngeom) != hand)] = 0
+    model.geom_conaffinity[robot & (np.arange(model.ngeom) != hand)] = 0
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key(names.HALF_SITTING).id)
+    data.qpos[2] += 0.05
+    mujoco.mj_forward(model, data)
+    face = -0.55  # the wall's face, y = -0.55 m (closed_loop/walk-hand.toml)
+    data.qpos[1] += face + names.HAND_SPHERE_RADIUS + gap - data.geom_xpos[hand][1]
+    data.qvel[1] = -0.05  # drifting towards the wall
+    mujoco.mj_forward(model, data)
+    contacts = sum(1 for c in data.contact[:data.ncon] if hand in (c.geom1, c.geom2))
+    force = np.zeros(6)
+    normal = 0.0
+    for i in range(data.ncon):
+        c = data.contact[i]
+        if hand in (c.geom1, c.geom2):
+            mujoco.mj_contactForce(model, data, i, force)
+            normal += force[0]
+    return contacts, normal
+
+
+def test_hand_pad_is_the_hand_geoms_margin_and_bears_load_before_the_rigid_sphere() -> None:
+    from mcwalk.models import constants as names
+    from mcwalk.models import load_model
+
+    scenario = load_run_scenario("walk-hand")
+    assert scenario.hand_pad == pytest.approx(0.03)
+    model = load_model(scenario, variant=scenario.robot_variant)
+    for geom in names.HAND_GEOMS:
+        g = model.geom(geom).id
+        assert model.geom_margin[g] == pytest.approx(0.03)
+        assert model.geom_solimp[g][:3] == pytest.approx([0.0, 0.95, 0.03])
+    walk = load_model(load_run_scenario("walk"))
+    assert walk.geom_margin[walk.geom(names.RIGHT_HAND_GEOM).id] == 0.0
+    # 2 cm off the wall: a contact that pushes with the pad, none without it.
+    with_pad, force = _hand_near_the_wall(0.03, 0.02)
+    assert with_pad >= 1 and force > 0.0
+    assert _hand_near_the_wall(0.0, 0.02)[0] == 0
+    # 4 cm off: beyond the pad.
+    assert _hand_near_the_wall(0.03, 0.04)[0] == 0
+
+
+def test_hand_pad_rejects_a_negative_thickness(tmp_path) -> None:
+    from mcwalk.controller.scenario import closed_loop_scenarios, load_scenario
+    from mcwalk.errors import ScenarioError
+
+    text = closed_loop_scenarios()["walk-hand"].read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("hand_pad = 0.03", "hand_pad = -0.01"))
+    with pytest.raises(ScenarioError, match="hand_pad"):
+        load_scenario(bad)

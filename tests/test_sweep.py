@@ -163,6 +163,15 @@ def test_meets_targets_checks_each_target() -> None:
         assert not meets_targets({**good, key: bad}), key
 
 
+def test_hand_in_contact_is_the_worst_hand_or_empty_without_hands() -> None:
+    from mcwalk.sim.sweep import hand_in_contact
+
+    assert hand_in_contact({"hand_force": {}}) == ""
+    assert hand_in_contact({}) == ""
+    assert hand_in_contact({"hand_force": {"right_hand": {"fraction_in_contact": 1.0},
+                                           "left_hand": {"fraction_in_contact": 0.8}}}) == 0.8
+
+
 def test_neighbour_settings_scale_the_runs_own_values(stand: Path) -> None:
     from mcwalk.sim.sweep import NEIGHBOURS, neighbour_settings
 
@@ -186,6 +195,7 @@ def test_a_task_with_loop_settings_records_them_and_the_targets(stand: Path) -> 
                              loop_settings=(("k_dcm", 0.9), ("ik_period", 0.002))))
     assert row["error"] == "" and row["loop_settings"] == "k_dcm=0.9 ik_period=0.002"
     assert row["fell"] is False and row["targets_met"] is True
+    assert row["hand_in_contact"] == ""  # no hand in this scenario
     # An IK period the physics step does not divide is refused (it used to be rounded).
     row = run_task(SweepTask(str(stand), "aqp", 0, Disturbances(), settle_time=0.2,
                              loop_settings=(("ik_period", 0.005),)))
