@@ -11,9 +11,11 @@ hands, and a light posture task resolves the redundancy.
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+import daqp
 import mink
 import mujoco
 import numpy as np
@@ -143,6 +145,23 @@ class _ConstantVelocityLimit(mink.VelocityLimit):  # type: ignore[misc]
         if self._cached is None or self._cached[0] != dt:
             self._cached = (dt, super().compute_qp_inequalities(configuration, dt))
         return self._cached[1]
+
+
+def _solve_qp(problem: qpsolvers.Problem, solver: str) -> FloatArray | None:
+    """The QP's solution (``None`` if none was found), through qpsolvers.
+
+    DAQP is called directly when the problem has inequalities only (mink's IK with
+    limits and no equality constraint): qpsolvers' wrapper costs 17 us of the 78 us per
+    solve here, and gives the same solution bit for bit (tested).
+    """
+    if solver == "daqp" and problem.A is None and problem.G is not None \
+            and problem.h is not None and problem.lb is None and problem.ub is None:
+        m = problem.h.shape[0]
+        x, _, exitflag, _ = daqp.solve(problem.P, problem.q, problem.G, problem.h,
+                                       np.full(m, -1e30), np.zeros(m, dtype=ctypes.c_int))
+        return np.asarray(x) if exitflag > 0 else None
+    result = qpsolvers.solve_problem(problem, solver=solver)
+    return np.asarray(result.x) if result.found and result.x is not None else None
 
 
 def _slerp(a: FloatArray, b: FloatArray, w: float, out: FloatArray) -> FloatArray:
@@ -289,10 +308,10 @@ class WholeBodyIk:
         # limits (a warning only, 4 % of the IK's time): the ConfigurationLimit keeps the
         # integrated configuration inside them.
         problem = mink.build_ik(self.configuration, tasks, dt, o.damping, self.limits)
-        result = qpsolvers.solve_problem(problem, solver=o.solver)
-        if not result.found or result.x is None:
+        x = _solve_qp(problem, o.solver)
+        if x is None:
             raise SolverError(o.solver, "no solution", "whole-body IK: no QP solution")
-        velocity = np.asarray(result.x) / dt
+        velocity = x / dt
         if not np.isfinite(velocity).all():
             raise SolverError(o.solver, "non-finite", "whole-body IK velocity")
         self.configuration.integrate_inplace(velocity, dt)

@@ -161,3 +161,35 @@ def test_hand_pad_rejects_a_negative_thickness(tmp_path) -> None:
     bad.write_text(text.replace("hand_pad = 0.03", "hand_pad = -0.01"))
     with pytest.raises(ScenarioError, match="hand_pad"):
         load_scenario(bad)
+
+
+def test_the_direct_daqp_call_gives_qpsolvers_solution_bit_for_bit() -> None:
+    import mink
+    import qpsolvers
+
+    from mcwalk.controller.wbik import IkTargets, _solve_qp
+
+    ik, _ = _ik(IkOptions())
+    com = ik.configuration.data.subtree_com[1].copy()
+    targets = IkTargets(com=com + np.array([0.03, -0.02, -0.01]))
+    checked = 0
+    for _step in range(5):  # a few steps, so that the limits and the targets vary
+        captured: list[qpsolvers.Problem] = []
+        build = mink.build_ik
+
+        def capture(*args, _build=build, _out=captured, **kwargs):  # type: ignore[no-untyped-def]
+            problem = _build(*args, **kwargs)
+            _out.append(problem)
+            return problem
+
+        mink.build_ik = capture
+        try:
+            ik.step(ik.configuration.q.copy(), targets, 0.004)
+        finally:
+            mink.build_ik = build
+        (problem,) = captured
+        assert problem.A is None and problem.G is not None  # the direct path is taken
+        reference = qpsolvers.solve_problem(problem, solver="daqp").x
+        np.testing.assert_array_equal(_solve_qp(problem, "daqp"), reference)
+        checked += 1
+    assert checked == 5
