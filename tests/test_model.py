@@ -172,6 +172,30 @@ def test_twin_agrees_with_mujoco_at_random_states(robot_model: mujoco.MjModel,
                                        data.site(name).xmat.reshape(3, 3), atol=TOL)
 
 
+def test_twin_fast_paths_equal_their_numpy_statements_bit_for_bit(
+        robot_model: mujoco.MjModel, twin: PinocchioTwin) -> None:
+    from mcwalk.models.twin import _rotation_root_to_world
+
+    def numpy_rotation(qpos: np.ndarray) -> np.ndarray:  # the statement before the speed-up
+        w, x, y, z = qpos[3:7] / np.linalg.norm(qpos[3:7])
+        return np.array([
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ])
+
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        qpos, qvel = _random_state(robot_model, rng)
+        qpos[3:7] *= rng.uniform(0.9, 1.1)  # not quite unit, as after an integration
+        np.testing.assert_array_equal(_rotation_root_to_world(qpos), numpy_rotation(qpos))
+        fast = twin.from_mujoco_state(qpos, qvel)
+        slow = twin.centroidal_state(q_from_mujoco(qpos), v_from_mujoco(qpos, qvel))
+        for field in ("position_com_in_world", "velocity_com_in_world",
+                      "linear_momentum_in_world", "angular_momentum_about_com_in_world"):
+            np.testing.assert_array_equal(getattr(fast, field), getattr(slow, field))
+
+
 def test_state_conversions_round_trip(robot_model: mujoco.MjModel) -> None:
     qpos, qvel = _random_state(robot_model, np.random.default_rng(1))
     q = q_from_mujoco(qpos)
