@@ -97,6 +97,9 @@ class IkTargets:
         anchor_full: Re-anchor the IK's floating base fully on the measured one at this
             step, and hold it there during the step (a stiff task on the root body): in
             flight the limbs are placed relative to the real body by the joints alone.
+        leg_posture_cost: If set, the posture cost of every leg joint at this step, in
+            [cost]/[rad], in place of ``posture_cost`` (and of ``joint_posture_cost``'s leg
+            entries); ``None``: the options' costs.
     """
 
     com: FloatArray
@@ -104,6 +107,7 @@ class IkTargets:
     torso_yaw: float = 0.0
     track_com: bool = True
     anchor_full: bool = False
+    leg_posture_cost: float | None = None
 
 
 class _ConstantRowsConfigurationLimit(mink.ConfigurationLimit):  # type: ignore[misc]
@@ -223,6 +227,11 @@ class WholeBodyIk:
             raise InputError(f"IK joint_posture_cost: no joint named "
                              f"{', '.join(sorted(unknown))} in the model")
         self.posture_task = mink.PostureTask(model, cost=cost)
+        self._posture_cost = cost
+        self._leg_dofs = np.array([model.jnt_dofadr[j] for j in range(model.njnt)
+                                   if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE
+                                   and model.joint(j).name in leg_joints], dtype=int)
+        self._leg_posture_cost: float | None = None  # the override in use
         root = model.body(int(model.jnt_bodyid[0])).name
         self.base_task = mink.FrameTask(root, "body", position_cost=1e3, orientation_cost=1e3,
                                         gain=1.0)
@@ -271,6 +280,12 @@ class WholeBodyIk:
             q[3:7] = _slerp(q[3:7], qpos_measured[3:7], w, np.empty(4))
             self.configuration.update(q)
         self.com_task.set_target(np.asarray(targets.com, dtype=float))
+        if targets.leg_posture_cost != self._leg_posture_cost:
+            self._leg_posture_cost = targets.leg_posture_cost
+            cost = self._posture_cost.copy()
+            if targets.leg_posture_cost is not None:
+                cost[self._leg_dofs] = targets.leg_posture_cost
+            self.posture_task.set_cost(cost)
         tasks: list[mink.Task] = ([self.com_task, self.posture_task] if targets.track_com
                                   else [self.posture_task])
         o = self.options

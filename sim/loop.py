@@ -375,7 +375,9 @@ class ClosedLoop:
         task and no DCM correction; the IK's base is held on the measured one, and each
         foot is commanded ``flight_com_height`` below the measured CoM (never below its
         swing trajectory), at the horizontal position of its swing trajectory. In a
-        landing the CoM height target is the landing's deceleration profile.
+        landing the CoM height target is the landing's deceleration profile. In flight and
+        just after the touchdown the legs may get a posture cost of their own
+        (``flight_leg_posture_cost``).
         """
         ref = self.reference = self.com_reference(t)
         mode = self._flight_mode(t)
@@ -385,10 +387,11 @@ class ClosedLoop:
                           velocity=np.array([ref.velocity[0], ref.velocity[1], vz]))
             self.reference = ref
         limbs = self._limb_targets(t, in_flight=mode == "flight")
+        leg_posture = self._flight_leg_posture(t, mode)
         if mode == "flight":
             self.com_target = ref.position.copy()
             return IkTargets(com=self.com_target, limbs=limbs, torso_yaw=0.0,
-                             track_com=False, anchor_full=True)
+                             track_com=False, anchor_full=True, leg_posture_cost=leg_posture)
         g = abs(self.scenario.gravity[2])
         # The support height of the last MPC tick's horizon (sampling the contact plan at
         # every IK tick would cost more than the IK).
@@ -405,7 +408,17 @@ class ClosedLoop:
         if self.options.stance_max_height is not None:
             target[2] = min(target[2], support + self.options.stance_max_height)
         self.com_target = target
-        return IkTargets(com=target, limbs=limbs, torso_yaw=0.0)
+        return IkTargets(com=target, limbs=limbs, torso_yaw=0.0, leg_posture_cost=leg_posture)
+
+    def _flight_leg_posture(self, t: float, mode: str | None) -> float | None:
+        """The IK's leg posture cost now (``flight_leg_posture_cost``), or ``None``."""
+        o = self.options
+        if o.flight_leg_posture_cost is None:
+            return None
+        if mode == "flight" or (self._touchdown is not None
+                                and t - self._touchdown[0] < o.flight_leg_posture_time):
+            return o.flight_leg_posture_cost
+        return None
 
     def _settle_offset(self) -> np.ndarray:
         """The settle time's CoM target offset (see ``settle_com_offset_tau``), in [m]."""

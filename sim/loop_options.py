@@ -94,6 +94,21 @@ class LoopOptions:
             the planned end of the flight. A robot still in the air at the planned end
             stays in flight mode until it touches down. Without it (0) the IK follows the
             plan from its planned landing instant, whatever the real one.
+        flight_leg_posture_cost: If set, the IK's posture cost of the leg joints (towards
+            ``half_sitting``) in flight (see ``flight_com_height``) and for
+            ``flight_leg_posture_time`` after the measured touchdown (which
+            ``landing_deceleration`` detects), in [cost]/[rad] (``None``, the default: the
+            IK's ``posture_cost`` throughout). In flight the base is held on the measured
+            one and each foot gets a full pose target, so the light leg posture leaves the
+            leg's shape to the feet alone: the robot, its trunk pitched forward by the
+            take-off's angular momentum, came down on nearly straight knees (3-20 deg),
+            bounced off the ground and swung its feet forward in the bounce. With a
+            heavier posture the legs stay near their crouched shape (knees 30-35 deg at
+            touchdown), at the price of the feet landing a few centimetres off their
+            targets (the posture pulls against them; ``swing_foot_position_cost`` weighs
+            back).
+        flight_leg_posture_time: How long after the measured touchdown the
+            ``flight_leg_posture_cost`` stays, in [s] (0: in flight only).
         disturbance: Pushes, model mismatch, noise and delay (robustness campaigns).
         mpc_budget_ms: An MPC update slower than this is discarded, in [ms]. Far above the
             100 ms tick by default, so that a run does not depend on the machine's load;
@@ -177,6 +192,8 @@ class LoopOptions:
     hand_force_target: float = 0.0
     hand_force_gain: float = 0.01
     hand_force_max_offset: float = 0.05
+    flight_leg_posture_cost: float | None = None
+    flight_leg_posture_time: float = 0.0
     disturbance: Disturbance | None = None
     near_steps: int = 0
     near_sole_size: tuple[float, float] | None = None
