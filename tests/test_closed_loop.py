@@ -80,7 +80,7 @@ def test_walk_aqp_does_not_fall_and_ends_in_place() -> None:
 
 def test_jump_aqp_flies() -> None:
     # Issue 5: both feet without contact (MuJoCo contacts) for at least 0.3 s, the jump
-    # variant of the legs. Measured: 0.320 s, from 1.94 s to 2.26 s.
+    # variant of the legs. Measured: 0.324 s, from 1.94 s to 2.264 s.
     s = _run("jump", "aqp")
     assert s["robot_variant"] == "jump"
     assert s["longest_flight_s"] >= 0.3
