@@ -271,12 +271,23 @@ class Table:
 
     Args:
         path: The CSV file (created with its header, or appended to if it exists).
+
+    Raises:
+        InputError: The existing file has other columns (a table of an older version):
+            appended rows would not line up with its header.
     """
 
     def __init__(self, path: Path) -> None:
         self.path = path
         path.parent.mkdir(parents=True, exist_ok=True)
         fresh = not path.exists() or path.stat().st_size == 0
+        if not fresh:
+            with path.open(newline="") as f:
+                header = next(csv.reader(f), [])
+            if tuple(header) != COLUMNS:
+                raise InputError(f"--out: {path} has other columns than this version writes "
+                                 f"({', '.join(sorted(set(COLUMNS) ^ set(header)))}); "
+                                 f"give a new directory")
         self._file: IO[str] = path.open("a", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=COLUMNS, extrasaction="ignore")
         if fresh:

@@ -163,6 +163,16 @@ def test_meets_targets_checks_each_target() -> None:
         assert not meets_targets({**good, key: bad}), key
 
 
+def test_a_table_of_other_columns_is_not_appended_to(tmp_path: Path) -> None:
+    from mcwalk.errors import InputError
+
+    old = tmp_path / "runs.csv"
+    old.write_text("scenario,planner,fell\nwalk,aqp,False\n")
+    with pytest.raises(InputError, match="hand_in_contact"):
+        Table(old)
+    assert old.read_text() == "scenario,planner,fell\nwalk,aqp,False\n"  # untouched
+
+
 def test_hand_in_contact_is_the_worst_hand_or_empty_without_hands() -> None:
     from mcwalk.sim.sweep import hand_in_contact
 
