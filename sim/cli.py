@@ -211,10 +211,31 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"  MPC: {summary['mpc_updates']} updates, {summary['mpc_failures']} failed; "
               f"CoM tracking RMSE {summary['com_tracking_rmse_m'] * 100:.1f} cm, final CoM "
               f"error {summary['final_com_error_m'] * 100:.1f} cm")
+        for line in _target_lines(summary):
+            print(f"  {line}")
         if "video" in summary:
             print(f"  video: {summary['video']}")
         print(f"log: {path}")
     return EXIT_FAILED if summary["fell"] else EXIT_OK
+
+
+def _target_lines(summary: dict[str, Any]) -> list[str]:
+    """The closed-loop targets of a run summary, in words (``mcwalk run`` without --json)."""
+    from mcwalk.sim.sweep import meets_targets
+
+    lines = [f"worst foot {summary['final_foot_error_m'] * 100:.1f} cm from its final "
+             f"placement, torso yaw up to {summary['max_torso_yaw_deg']:.1f} deg; loop targets "
+             f"(no fall, yaw <= 10 deg, CoM <= 5 cm, feet <= 2 cm): "
+             f"{'met' if meets_targets(summary) else 'missed'}"]
+    if summary.get("longest_flight_s", 0.0) >= 0.02:
+        lines.append(f"longest flight (no foot or hand in contact) "
+                     f"{summary['longest_flight_s']:.3f} s")
+    for name, hand in (summary.get("hand_force") or {}).items():
+        lines.append(f"{name}: {hand['measured_mean_n']:.0f} N measured against "
+                     f"{hand['planned_mean_n']:.0f} N planned, force positive over "
+                     f"{hand['fraction_in_contact'] * 100:.1f} % of its interval (at least "
+                     f"{hand['measured_min_n']:.1f} N)")
+    return lines
 
 
 def cmd_replay(args: argparse.Namespace) -> int:

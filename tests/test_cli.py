@@ -104,3 +104,22 @@ def test_run_set_unknown_key_exits_2() -> None:
     result = _run("run", "walk", "--planner", "aqp", "--set", "kdcm=1", "--json")
     assert result.returncode == 2
     assert "kdcm" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_run_text_output_states_the_targets_the_flight_and_the_hands() -> None:
+    from mcwalk.sim.cli import _target_lines
+
+    summary = {"fell": False, "final_foot_error_m": 0.014, "max_torso_yaw_deg": 7.5,
+               "final_com_error_m": 0.002, "longest_flight_s": 0.0,
+               "hand_force": {"right_hand": {"measured_mean_n": 44.8, "planned_mean_n": 64.6,
+                                             "fraction_in_contact": 1.0,
+                                             "measured_min_n": 6.69}}}
+    lines = _target_lines(summary)
+    assert lines[0].endswith("met") and "worst foot 1.4 cm" in lines[0]
+    assert lines[1] == ("right_hand: 45 N measured against 65 N planned, force positive "
+                        "over 100.0 % of its interval (at least 6.7 N)")
+    missed = _target_lines({**summary, "final_foot_error_m": 0.03, "hand_force": {},
+                            "longest_flight_s": 0.324})
+    assert missed[0].endswith("missed")
+    assert missed[1] == "longest flight (no foot or hand in contact) 0.324 s"
+    assert len(missed) == 2
