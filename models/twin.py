@@ -171,25 +171,8 @@ class PinocchioTwin:
         return {name: self.data.oMf[i].copy() for name, i in ids.items()}
 
     def from_mujoco_state(self, qpos: FloatArray, qvel: FloatArray) -> CentroidalState:
-        """:meth:`centroidal_state` of a MuJoCo state.
-
-        The same as ``centroidal_state(q_from_mujoco(qpos), v_from_mujoco(qpos, qvel))``
-        (tested bit for bit), with the sizes checked once: the loop calls it at every IK
-        tick.
-        """
-        qpos = _check_size("qpos", qpos, NQ)
-        qvel = _check_size("qvel", qvel, NV)
-        q = np.concatenate([qpos[0:3], qpos[4:7], qpos[3:4], qpos[7:]])
-        v = np.concatenate([_rotation_root_to_world(qpos).T @ qvel[0:3], qvel[3:]])
-        momentum = pin.computeCentroidalMomentum(self.model, self.data, q, v)
-        return CentroidalState(
-            mass=self.total_mass,
-            position_com_in_world=np.array(self.data.com[0]),
-            velocity_com_in_world=np.array(self.data.vcom[0]),
-            linear_momentum_in_world=np.array(momentum.linear),
-            angular_momentum_about_com_in_world=np.array(momentum.angular),
-        )
-
+        """:meth:`centroidal_state` of a MuJoCo state."""
+        return self.centroidal_state(q_from_mujoco(qpos), v_from_mujoco(qpos, qvel))
 
 def load_twin(variant: str | None = None) -> PinocchioTwin:
     """The twin of the generated robot MJCF (built first if needed).

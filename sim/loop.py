@@ -97,6 +97,17 @@ class RunMetrics:
     hand_force: dict[str, list[tuple[float, float, float]]] = field(default_factory=dict)
 
 
+def _hand_force_summary(rows: list[tuple[float, float, float]]) -> dict[str, float]:
+    """A hand's ``hand_force`` summary from its ``(t, planned, measured)`` samples, in [N]."""
+    planned = float(np.mean([r[1] for r in rows]))
+    measured = [r[2] for r in rows]
+    mean = float(np.mean(measured))
+    return {"planned_mean_n": planned, "measured_mean_n": mean,
+            "measured_over_planned": mean / max(planned, 1e-9),
+            "measured_min_n": float(min(measured)),
+            "fraction_in_contact": float(np.mean([f > 0.0 for f in measured]))}
+
+
 class ClosedLoop:
     """One closed-loop run of a scenario with a planner.
 
@@ -746,14 +757,8 @@ class ClosedLoop:
             "robot_variant": self.variant.name,
             "longest_flight_s": max((b - a for a, b in m.flights), default=0.0),
             "flights_s": [[a, b] for a, b in m.flights if b - a >= 0.02],
-            "hand_force": {
-                name: {"planned_mean_n": float(np.mean([r[1] for r in rows])),
-                       "measured_mean_n": float(np.mean([r[2] for r in rows])),
-                       "measured_over_planned": float(np.mean([r[2] for r in rows]))
-                       / max(float(np.mean([r[1] for r in rows])), 1e-9),
-                       "measured_min_n": float(min(r[2] for r in rows)),
-                       "fraction_in_contact": float(np.mean([r[2] > 0.0 for r in rows]))}
-                for name, rows in m.hand_force.items() if rows},
+            "hand_force": {name: _hand_force_summary(rows)
+                           for name, rows in m.hand_force.items() if rows},
             "wall_split_s": {"physics": m.physics_s, "ik": m.ik_s, "mpc": m.mpc_s,
                              "other": max(wall_time_s - m.physics_s - m.ik_s - m.mpc_s, 0.0)},
         }

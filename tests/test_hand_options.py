@@ -120,14 +120,11 @@ def _hand_near_the_wall(pad: float, gap: float) -> tuple[int, float]:
     data.qpos[1] += face + names.HAND_SPHERE_RADIUS + gap - data.geom_xpos[hand][1]
     data.qvel[1] = -0.05  # drifting towards the wall
     mujoco.mj_forward(model, data)
-    contacts = sum(1 for c in data.contact[:data.ncon] if hand in (c.geom1, c.geom2))
-    force = np.zeros(6)
-    normal = 0.0
+    contacts, normal, force = 0, 0.0, np.zeros(6)
     for i in range(data.ncon):
-        c = data.contact[i]
-        if hand in (c.geom1, c.geom2):
+        if hand in (data.contact[i].geom1, data.contact[i].geom2):
             mujoco.mj_contactForce(model, data, i, force)
-            normal += force[0]
+            contacts, normal = contacts + 1, normal + force[0]
     return contacts, normal
 
 
@@ -173,6 +170,7 @@ def test_the_direct_daqp_call_gives_qpsolvers_solution_bit_for_bit() -> None:
     com = ik.configuration.data.subtree_com[1].copy()
     targets = IkTargets(com=com + np.array([0.03, -0.02, -0.01]))
     checked = 0
+    solutions: list[np.ndarray] = []
     for _step in range(5):  # a few steps, so that the limits and the targets vary
         captured: list[qpsolvers.Problem] = []
         build = mink.build_ik
@@ -191,5 +189,8 @@ def test_the_direct_daqp_call_gives_qpsolvers_solution_bit_for_bit() -> None:
         assert problem.A is None and problem.G is not None  # the direct path is taken
         reference = qpsolvers.solve_problem(problem, solver="daqp").x
         np.testing.assert_array_equal(_solve_qp(problem, "daqp"), reference)
+        solutions.append(reference)
         checked += 1
     assert checked == 5
+    # The steps did differ (a constant problem would compare one solve five times).
+    assert not np.array_equal(solutions[0], solutions[-1])

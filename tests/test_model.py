@@ -190,7 +190,8 @@ def test_twin_fast_paths_equal_their_numpy_statements_bit_for_bit(
         qpos[3:7] *= rng.uniform(0.9, 1.1)  # not quite unit, as after an integration
         np.testing.assert_array_equal(_rotation_root_to_world(qpos), numpy_rotation(qpos))
         fast = twin.from_mujoco_state(qpos, qvel)
-        slow = twin.centroidal_state(q_from_mujoco(qpos), v_from_mujoco(qpos, qvel))
+        v_numpy = np.concatenate([numpy_rotation(qpos).T @ qvel[0:3], qvel[3:]])
+        slow = twin.centroidal_state(q_from_mujoco(qpos), v_numpy)
         for field in ("position_com_in_world", "velocity_com_in_world",
                       "linear_momentum_in_world", "angular_momentum_about_com_in_world"):
             np.testing.assert_array_equal(getattr(fast, field), getattr(slow, field))
