@@ -20,6 +20,7 @@ import numpy as np
 from scipy.optimize import nnls
 
 from mcwalk.controller.contact_plan import BoolArray, FloatArray
+from mcwalk.controller.nnls import nnls3
 
 
 @dataclass(frozen=True)
@@ -52,6 +53,7 @@ def check_balance(
     active: BoolArray,
     mass: float,
     gravity: FloatArray,
+    max_force: FloatArray | None = None,
 ) -> BalanceCheck:
     """Solve, per instant, ``min_{alpha >= 0} ||M (g - xdd) - W alpha||`` (an NNLS).
 
@@ -62,10 +64,17 @@ def check_balance(
         active: Which contacts are active, shape (T, N).
         mass: Robot mass ``M``, in [kg].
         gravity: Gravity ``g``, in [m/s^2], shape (3,).
+        max_force: Per point, a force bound ``|alpha_j (c_j - x)| <= F_j`` in [N] (inf:
+            none), shape (N,). With a finite one the problems are solved with the bounds
+            (:func:`~mcwalk.controller.nnls.nnls3`), so that the residual counts what the
+            bound leaves unbalanced.
 
     Returns:
         The multipliers and residuals (see :class:`BalanceCheck`).
     """
+    if max_force is not None and np.isfinite(max_force).any():
+        return _check_bounded(np.asarray(com, dtype=float), np.asarray(com_acc, dtype=float),
+                              points, active, mass, gravity, np.asarray(max_force, float))
     com = np.asarray(com, dtype=float)
     num_t, num_points = active.shape
     alpha = np.zeros((num_t, num_points))
@@ -81,6 +90,18 @@ def check_balance(
         alpha[k, cols] = a
         residual[k] = res
     return BalanceCheck(alpha=alpha, residual=residual,
+                        weight=float(mass * np.linalg.norm(gravity)))
+
+
+def _check_bounded(com: FloatArray, com_acc: FloatArray, points: FloatArray,
+                   active: BoolArray, mass: float, gravity: FloatArray,
+                   max_force: FloatArray) -> BalanceCheck:
+    """:func:`check_balance` with force bounds, as one batch of bounded NNLS."""
+    w = (points - com[:, None, :]).transpose(0, 2, 1)  # (T, 3, N)
+    dist = np.maximum(np.linalg.norm(w, axis=1), 1e-12)
+    upper = np.where(np.isfinite(max_force)[None, :], max_force[None, :] / dist, np.inf)
+    sol = nnls3(w, mass * (np.asarray(gravity) - com_acc), active, upper)
+    return BalanceCheck(alpha=sol.x, residual=sol.residual,
                         weight=float(mass * np.linalg.norm(gravity)))
 
 

@@ -336,7 +336,8 @@ def in_cone(generators: FloatArray, vector: FloatArray, facets: ConeFacets,
 
 
 def balance_generators(contacts: ContactSamples, step: int,
-                       choice: GeneratorChoice = "paper") -> FloatArray:
+                       choice: GeneratorChoice = "paper",
+                       exclude: int | None = None) -> FloatArray:
     """The contact points that generate the balance cone at instant ``step``.
 
     ``paper``: one foot alone gives its 4 vertices; two feet alone give, for each, the
@@ -348,11 +349,14 @@ def balance_generators(contacts: ContactSamples, step: int,
         contacts: The sampled contacts.
         step: Index into ``contacts.times``.
         choice: ``paper`` or ``all``.
+        exclude: A contact (index into ``contacts.names``) left out, as if inactive.
 
     Returns:
         The points ``c_j``, in [m], shape (n, 3) (n = 0 in flight).
     """
     active: BoolArray = contacts.active[step]
+    if exclude is not None:
+        active = active & (contacts.contact_of_point != exclude)
     points = contacts.points[step]
     if choice == "all":
         return points[active]

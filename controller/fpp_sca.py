@@ -7,6 +7,12 @@ restricts them to convex second-order-cone constraints around the previous solut
 solves it with Clarabel (:mod:`fpp_sca_solver`). The first succession starts from the
 zero jerk vector as in the paper (from ``warm_start.jerk`` in MPC). The result is judged
 by the independent balance oracle (:func:`~mcwalk.controller.balance.check_balance`).
+
+A contact with a force bound (``max_force``, a hand) gets the facets of
+:func:`~mcwalk.controller.fpp_sca_balance.bounded_generators` too: the other contacts'
+cone, moved out by at most the bound along the direction of that contact. They are
+restricted in the same way (their extra term is affine in the CoM position), and the
+oracle's multipliers respect the bound. It is an addition to (12), as AQP's is to (8).
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from mcwalk.controller.cone_facets import GeneratorChoice, cross3, facet_pairs_b
 from mcwalk.controller.contact_plan import FloatArray
 from mcwalk.controller.fpp_sca_balance import (
     HorizonFacets,
+    bounded_generators,
     horizon_facets,
     horizon_generators,
     quadratic_forms,
@@ -117,13 +124,15 @@ class FppScaPlanner:
         ms_hist: list[float] = []
         iterations, rebuilds, slack = 0, 0, np.zeros(0)
         generators = horizon_generators(horizon, choice)
+        bounded = bounded_generators(horizon, choice)
         facets = HorizonFacets(step=np.zeros(0, dtype=np.int64), point_a=np.zeros((0, 3)),
                                point_b=np.zeros((0, 3)))
         for _ in range(o.max_successions):
             tick = time.perf_counter()
-            facets = horizon_facets(horizon, states[:, :3], choice, generators)
+            facets = horizon_facets(horizon, states[:, :3], choice, generators, bounded)
             around, scale = linearization(facets, states)
-            forms = quadratic_forms(facets.point_a, facets.point_b, g)
+            forms = quadratic_forms(facets.point_a, facets.point_b, g, facets.bound_point,
+                                    facets.bound_gain(around[:, :3]))
             problem = build_succession(static, weights, facets.step,
                                        restrict(forms, around, scale))
             solution = self._workspace.solve(problem)
@@ -150,7 +159,8 @@ class FppScaPlanner:
         o = self.options
         g = np.asarray(horizon.gravity, dtype=float)
         check = check_balance(states[:, :3], states[:, 6:9], horizon.contacts.points,
-                              horizon.contacts.active, horizon.mass, g)
+                              horizon.contacts.active, horizon.mass, g,
+                              max_force=horizon.contacts.max_force)
         residual = check.residual.copy()
         residual[0] = 0.0  # the measured initial state is not the planner's to balance
         bad_oracle = residual > o.balance_tolerance * check.weight

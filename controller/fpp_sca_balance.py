@@ -95,7 +95,9 @@ def skew(v: FloatArray) -> FloatArray:
 
 
 def triple_products(point_a: FloatArray, point_b: FloatArray, position: FloatArray,
-                    acceleration: FloatArray, gravity: FloatArray) -> FloatArray:
+                    acceleration: FloatArray, gravity: FloatArray,
+                    bound_point: FloatArray | None = None,
+                    bound_gain: FloatArray | None = None) -> FloatArray:
     """The triple products (12), ``(w_a x w_b) . (g - a)``, in [m^3/s^2].
 
     Args:
@@ -104,14 +106,27 @@ def triple_products(point_a: FloatArray, point_b: FloatArray, position: FloatArr
         position: CoM position ``p`` of each facet's step, in [m], shape (F, 3).
         acceleration: CoM acceleration of each facet's step, in [m/s^2], shape (F, 3).
         gravity: ``g``, in [m/s^2], shape (3,).
+        bound_point: ``c_h`` of a force-bounded facet (see :func:`quadratic_forms`), (F, 3).
+        bound_gain: Its ``k``, in [1/s^2], shape (F,) (0: a plain facet).
     """
     normal = cross3(point_a - position, point_b - position)
-    return np.sum(normal * (np.asarray(gravity) - acceleration), axis=-1)
+    push = np.asarray(gravity) - acceleration
+    if bound_point is not None and bound_gain is not None:
+        push = push - np.asarray(bound_gain)[:, None] * (bound_point - position)
+    return np.sum(normal * push, axis=-1)
 
 
-def quadratic_forms(point_a: FloatArray, point_b: FloatArray,
-                    gravity: FloatArray) -> QuadraticForms:
-    """``A, q, b`` of (14) such that ``-tau(u) = u^T A u + q^T u - b`` (see the module)."""
+def quadratic_forms(point_a: FloatArray, point_b: FloatArray, gravity: FloatArray,
+                    bound_point: FloatArray | None = None,
+                    bound_gain: FloatArray | None = None) -> QuadraticForms:
+    """``A, q, b`` of (14) such that ``-tau(u) = u^T A u + q^T u - b`` (see the module).
+
+    With ``bound_point`` ``c_h`` and ``bound_gain`` ``k`` (a limb's force bound, see
+    :func:`bounded_facets`) the constraint is ``(w_a x w_b) . (g - a - k (c_h - p)) >= 0``.
+    Its extra term ``k (w_a x w_b) . (c_h - p) = k det[c_a - p, c_b - p, c_h - p]`` is
+    affine in ``p`` (every product of two ``p`` cancels in the determinant):
+    ``k ((c_a x c_b) . c_h + (c_h x d - c_a x c_b) . p)``, so ``A`` is unchanged.
+    """
     g = np.asarray(gravity, dtype=float)
     d = point_b - point_a
     ab = cross3(point_a, point_b)
@@ -121,7 +136,12 @@ def quadratic_forms(point_a: FloatArray, point_b: FloatArray,
     quad[:, 3:, :3] = 0.5 * dx
     quad[:, :3, 3:] = 0.5 * dx.transpose(0, 2, 1)
     lin = np.concatenate([cross3(d, np.broadcast_to(g, d.shape)), ab], axis=1)
-    return QuadraticForms(quad=quad, lin=lin, rhs=ab @ g)
+    rhs = ab @ g
+    if bound_point is not None and bound_gain is not None:
+        k = np.asarray(bound_gain, dtype=float)
+        lin[:, :3] += k[:, None] * (cross3(bound_point, d) - ab)
+        rhs = rhs - k * np.sum(ab * bound_point, axis=1)
+    return QuadraticForms(quad=quad, lin=lin, rhs=rhs)
 
 
 def split_psd(quad: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -173,16 +193,42 @@ class HorizonFacets:
         step: The step ``i`` (1..K) of each facet, shape (F,).
         point_a: ``c_a`` of each facet, in [m], shape (F, 3).
         point_b: ``c_b`` of each facet, in [m], shape (F, 3).
+        bound_point: For a force-bounded facet (see :func:`bounded_facets`), the bounded
+            contact's point ``c_h``, in [m], shape (F, 3) (0 for a plain facet).
+        bound_accel: Its force bound over the mass, ``F_h / M``, in [m/s^2], shape (F,)
+            (0: a plain facet of (12)).
     """
 
     step: NDArray[np.int64]
     point_a: FloatArray
     point_b: FloatArray
+    bound_point: FloatArray | None = None
+    bound_accel: FloatArray | None = None
 
     @property
     def count(self) -> int:
         """Number of facets F."""
         return int(self.step.size)
+
+    def bound_gain(self, positions: FloatArray) -> FloatArray | None:
+        """``k`` of each facet at the CoM positions ``positions`` (F, 3), in [1/s^2].
+
+        ``k = (F_h / M) / |c_h - p|`` where the bounded contact lies outside the facet's
+        half-space at ``p`` (there it can help up to its bound), 0 elsewhere and for plain
+        facets. ``None`` when no facet is bounded.
+        """
+        if self.bound_point is None or self.bound_accel is None:
+            return None
+        to_bound = self.bound_point - positions
+        normal = cross3(self.point_a - positions, self.point_b - positions)
+        outside = np.sum(normal * to_bound, axis=1) < 0.0
+        dist = np.maximum(np.linalg.norm(to_bound, axis=1), 1e-9)
+        return np.where(outside & (self.bound_accel > 0.0), self.bound_accel / dist, 0.0)
+
+
+#: One bounded contact at one step: (step, the other contacts' generators (n, 3), the
+#: bounded contact's point (3,), its force bound over the mass [m/s^2]).
+BoundedGenerators = list[tuple[int, FloatArray, FloatArray, float]]
 
 
 def horizon_generators(horizon: Horizon, choice: GeneratorChoice = "paper"
@@ -202,48 +248,113 @@ def horizon_generators(horizon: Horizon, choice: GeneratorChoice = "paper"
     return groups
 
 
+def bounded_generators(horizon: Horizon, choice: GeneratorChoice = "paper"
+                       ) -> BoundedGenerators:
+    """Each step's force-bounded contacts (finite ``max_force``) and the cone of the others.
+
+    A contact ``h`` whose force is at most ``F_h`` adds to the cone ``C`` of the other
+    contacts only the segment ``{beta u_h, 0 <= beta <= F_h}`` (``u_h`` the unit vector
+    from the CoM to ``c_h``). ``M (g - a)`` must then lie in ``C + segment``, whose facets
+    are those of the cone of all the contacts through ``c_h`` (already in (12)) and those
+    of ``C``, each moved out by the segment: ``n . (M (g - a) - F_h u_h) >= 0`` where
+    ``n . u_h < 0``, ``n . M (g - a) >= 0`` elsewhere (implied by (12) there). This is an
+    addition to (12), as AQP's bound is to (8); a contact with several points is bounded
+    at its centroid. With two bounded contacts at a step each is bounded against the cone
+    of all the others (a necessary condition).
+    """
+    contacts = horizon.contacts
+    bounded = np.isfinite(contacts.max_force)
+    out: BoundedGenerators = []
+    if not bounded.any():
+        return out
+    for i in range(1, horizon.num_steps + 1):
+        owners = np.unique(contacts.contact_of_point[contacts.active[i] & bounded])
+        for o in owners:
+            rest = balance_generators(contacts, i, choice, exclude=int(o))
+            if rest.shape[0] < 3:
+                continue  # the others alone span no 3-D cone: (12) bounds nothing here
+            own = contacts.contact_of_point == o
+            point = contacts.points[i, own & contacts.active[i]].mean(axis=0)
+            force = float(contacts.max_force[own][0])
+            out.append((i, rest, point, force / horizon.mass))
+    return out
+
+
+def _enumerate(members: list[tuple[int, FloatArray]], positions: FloatArray,
+               horizon: Horizon) -> tuple[NDArray[np.int64], NDArray[np.int64],
+                                          FloatArray, FloatArray]:
+    """Facets of same-size cones: (member index, step, c_a, c_b) of each, in order."""
+    member_steps = np.array([i for i, _ in members], dtype=np.int64)
+    points = np.stack([pts for _, pts in members])  # (S, n, 3)
+    count, pair_a, pair_b, rank, _ = facet_pairs_batch(
+        points - positions[member_steps][:, None, :])
+    flat = np.flatnonzero(rank < 3)
+    if flat.size:
+        i = int(member_steps[flat[0]])
+        raise InputError(
+            f"fpp-sca: at step {i} (t = {horizon.times[i]:.3f} s) the active "
+            f"contacts span a cone of dimension {int(rank[flat[0]])} < 3 seen from the "
+            "CoM; the triple products (12) need a 3-D cone (add a contact)")
+    # Every cone's facets in order, the cones in their order (row-major nonzero).
+    s_idx, p_idx = np.nonzero(np.arange(pair_a.shape[1])[None, :] < count[:, None])
+    return (s_idx, member_steps[s_idx], points[s_idx, pair_a[s_idx, p_idx]],
+            points[s_idx, pair_b[s_idx, p_idx]])
+
+
 def horizon_facets(horizon: Horizon, positions: FloatArray,
                    choice: GeneratorChoice = "paper",
-                   generators: dict[int, list[tuple[int, FloatArray]]] | None = None
-                   ) -> HorizonFacets:
+                   generators: dict[int, list[tuple[int, FloatArray]]] | None = None,
+                   bounded: BoundedGenerators | None = None,
+                   force_bounds: bool = True) -> HorizonFacets:
     """Enumerate the facets of every step's cone at the CoM positions ``positions``.
 
     Steps in flight (no contact) have no facet (the planner imposes ``a = g`` there);
-    steps whose generators positively span R^3 have none either (always balanced).
+    steps whose generators positively span R^3 have none either (always balanced). A
+    contact with a force bound adds the facets of :func:`bounded_generators` (unless
+    ``force_bounds`` is False), after the plain ones of its step.
 
     Args:
         horizon: The horizon (its contacts).
         positions: The linearization point's CoM positions, in [m], shape (K+1, 3).
         choice: Which contact points generate the cone (see :func:`balance_generators`).
         generators: :func:`horizon_generators` of ``horizon`` and ``choice``, if known.
+        bounded: :func:`bounded_generators` of ``horizon`` and ``choice``, if known.
+        force_bounds: Whether to add the force-bounded facets.
 
     Raises:
         InputError: The active contacts of a step span a cone of dimension < 3 (e.g. a
             single point contact), which triple products (12) cannot describe.
     """
     groups = horizon_generators(horizon, choice) if generators is None else generators
-    steps, first, second = [], [], []
+    steps, first, second, hand, accel = [], [], [], [], []
     for members in groups.values():
-        member_steps = np.array([i for i, _ in members], dtype=np.int64)
-        points = np.stack([pts for _, pts in members])  # (S, n, 3)
-        count, pair_a, pair_b, rank, _ = facet_pairs_batch(
-            points - positions[member_steps][:, None, :])
-        flat = np.flatnonzero(rank < 3)
-        if flat.size:
-            i = int(member_steps[flat[0]])
-            raise InputError(
-                f"fpp-sca: at step {i} (t = {horizon.times[i]:.3f} s) the active "
-                f"contacts span a cone of dimension {int(rank[flat[0]])} < 3 seen from the "
-                "CoM; the triple products (12) need a 3-D cone (add a contact)")
-        # Every cone's facets in order, the cones in their order (row-major nonzero).
-        s_idx, p_idx = np.nonzero(np.arange(pair_a.shape[1])[None, :] < count[:, None])
-        steps.append(member_steps[s_idx])
-        first.append(points[s_idx, pair_a[s_idx, p_idx]])
-        second.append(points[s_idx, pair_b[s_idx, p_idx]])
+        _, step, a, b = _enumerate(members, positions, horizon)
+        steps.append(step)
+        first.append(a)
+        second.append(b)
+        hand.append(np.zeros_like(a))
+        accel.append(np.zeros(step.size))
+    if force_bounds:
+        bounded = bounded_generators(horizon, choice) if bounded is None else bounded
+        by_size: dict[int, list[int]] = {}
+        for m, (_, rest, _, _) in enumerate(bounded):
+            by_size.setdefault(rest.shape[0], []).append(m)
+        for indices in by_size.values():
+            members = [(bounded[m][0], bounded[m][1]) for m in indices]
+            which, step, a, b = _enumerate(members, positions, horizon)
+            steps.append(step)
+            first.append(a)
+            second.append(b)
+            hand.append(np.array([bounded[indices[w]][2] for w in which]).reshape(-1, 3))
+            accel.append(np.array([bounded[indices[w]][3] for w in which], dtype=float))
     if not steps:
         return HorizonFacets(step=np.zeros(0, dtype=np.int64), point_a=np.zeros((0, 3)),
                              point_b=np.zeros((0, 3)))
     step = np.concatenate(steps).astype(np.int64)
     order = np.argsort(step, kind="stable")
+    bound_accel = np.concatenate(accel)[order]
+    has_bound = bool((bound_accel > 0.0).any())
     return HorizonFacets(step=step[order], point_a=np.concatenate(first)[order],
-                         point_b=np.concatenate(second)[order])
+                         point_b=np.concatenate(second)[order],
+                         bound_point=np.concatenate(hand)[order] if has_bound else None,
+                         bound_accel=bound_accel if has_bound else None)

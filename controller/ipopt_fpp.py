@@ -115,8 +115,10 @@ def build_ipopt_problem(horizon: Horizon, options: FppScaOptions | None = None,
     x0_state = np.concatenate([horizon.com_position, horizon.com_velocity,
                                horizon.com_acceleration])
     guess = rollout(x0_state, np.zeros((k_steps, 3)), horizon.dt)
+    # The baseline states (12) only: a contact's force bound (an addition) is left out.
     facets = horizon_facets(horizon, guess[:, :3],
-                            "paper" if o.generators == "paper" else "all")
+                            "paper" if o.generators == "paper" else "all",
+                            force_bounds=False)
     _, scale = linearization(facets, guess)
     states = ca.reshape(x[: 9 * k_steps], 9, k_steps).T  # row i-1 is X_i
     rows = (facets.step - 1).tolist()
