@@ -116,11 +116,69 @@ class SuccessionProblem:
     num_facets: int
     constant: float
 
+    key: tuple[Any, ...] | None = None
+
     def pattern_key(self) -> tuple[Any, ...]:
-        """What must match for Clarabel to update values instead of rebuilding."""
+        """What must match for Clarabel to update values instead of rebuilding.
+
+        :func:`build_succession` sets it from the pattern it assembled (see
+        :class:`CscPattern`); a problem built otherwise gets it from its arrays.
+        """
+        if self.key is not None:
+            return self.key
         return (self.P.shape, self.A.shape, self.P.indptr.tobytes(),
                 self.P.indices.tobytes(), self.A.indptr.tobytes(), self.A.indices.tobytes(),
                 tuple(repr(c) for c in self.cones))
+
+
+class CscPattern:
+    """A sparse matrix's CSC pattern built once from COO indices, then filled from values.
+
+    ``scipy.sparse.coo_matrix(...).tocsc()`` sorts the entries on every call; the
+    successions of one horizon (and the ticks with the same contact layout) repeat the same
+    indices, so the sort is done once and each COO entry's place in the CSC data is kept.
+    Duplicate entries are summed and explicit zeros are kept, as ``tocsc`` does.
+
+    Args:
+        rows, cols: The COO indices, shape (nnz_coo,).
+        shape: ``(rows, columns)``.
+    """
+
+    def __init__(self, rows: NDArray[np.int64], cols: NDArray[np.int64],
+                 shape: tuple[int, int]) -> None:
+        self.shape = shape
+        key = cols.astype(np.int64) * shape[0] + rows.astype(np.int64)
+        unique, self.position = np.unique(key, return_inverse=True)
+        self.indices = (unique % shape[0]).astype(np.int32)
+        self.indptr = np.searchsorted(unique // shape[0], np.arange(shape[1] + 1)).astype(
+            np.int32)
+        self.has_duplicates = unique.size != key.size
+
+    def matrix(self, vals: FloatArray) -> sp.csc_matrix:
+        """The CSC matrix with the COO values ``vals`` (in the order of the indices)."""
+        data = np.empty(self.indices.size)
+        if self.has_duplicates:
+            data[:] = np.bincount(self.position, weights=vals, minlength=self.indices.size)
+        else:
+            data[self.position] = vals
+        return sp.csc_matrix((data, self.indices, self.indptr), shape=self.shape)
+
+
+#: The CSC patterns of the recent successions, keyed by their COO indices.
+_PATTERNS: dict[tuple[Any, ...], CscPattern] = {}
+_PATTERN_CACHE_SIZE = 16
+
+
+def csc_pattern(rows: NDArray[np.int64], cols: NDArray[np.int64],
+                shape: tuple[int, int]) -> tuple[CscPattern, tuple[Any, ...]]:
+    """The :class:`CscPattern` of these COO indices (cached) and its key."""
+    key = (shape, rows.tobytes(), cols.tobytes())
+    pattern = _PATTERNS.get(key)
+    if pattern is None:
+        if len(_PATTERNS) >= _PATTERN_CACHE_SIZE:
+            _PATTERNS.pop(next(iter(_PATTERNS)))
+        pattern = _PATTERNS[key] = CscPattern(rows, cols, shape)
+    return pattern, key
 
 
 def transition(dt: float) -> tuple[FloatArray, FloatArray]:
@@ -303,16 +361,22 @@ def build_succession(static: StaticRows, weights: ProblemWeights, facet_step: ND
     cols = np.concatenate([static.eq_cols, static.ineq_cols, slack_col, soc_cols])
     vals = np.concatenate([static.eq_vals, static.ineq_vals, -np.ones(num_f), soc_vals])
     n_rows = n_eq + n_ineq_static + 5 * num_f
-    a_mat = sp.coo_matrix((vals, (rows, cols)), shape=(n_rows, n_var)).tocsc()
+    pattern, a_key = csc_pattern(rows, cols, (n_rows, n_var))
+    a_mat = pattern.matrix(vals)
     b_vec = np.concatenate([static.eq_rhs, static.ineq_rhs, np.zeros(num_f), soc_rhs])
     p_diag = np.concatenate([static.p_diag, np.full(num_f, 2.0 * weights.slack_weight
                                                     if weights.squared_slack else 0.0)])
     nz = np.flatnonzero(p_diag)
-    p_mat = sp.csc_matrix((p_diag[nz], (nz, nz)), shape=(n_var, n_var))
+    # A diagonal in CSC directly: column j holds the entry (j, j) when p_diag[j] != 0.
+    p_mat = sp.csc_matrix((p_diag[nz], nz.astype(np.int32),
+                           np.searchsorted(nz, np.arange(n_var + 1)).astype(np.int32)),
+                          shape=(n_var, n_var))
     q_vec = np.concatenate([static.q_lin, np.full(num_f, 0.0 if weights.squared_slack
                                                   else weights.slack_weight)])
     cones: list[Any] = [clarabel.ZeroConeT(n_eq),
                         clarabel.NonnegativeConeT(n_ineq_static + num_f)]
     cones += [clarabel.SecondOrderConeT(4)] * num_f
+    key = (a_key, nz.tobytes(), n_eq, n_ineq_static, num_f)
     return SuccessionProblem(P=p_mat, q=q_vec, A=a_mat, b=b_vec, cones=cones,
-                             num_steps=k_steps, num_facets=num_f, constant=static.constant)
+                             num_steps=k_steps, num_facets=num_f, constant=static.constant,
+                             key=key)

@@ -176,3 +176,30 @@ def test_receding_horizon_update_from_the_full_plan(
     assert second.stats.feasible and second.stats.qp_solves <= 3
     # The short horizon retraces the full plan it was cut from.
     assert np.abs(second.com - plan.com[11:28]).max() < 0.02
+
+
+def test_csc_pattern_matches_scipy_tocsc_with_duplicates_and_zeros() -> None:
+    import scipy.sparse as sp
+
+    from mcwalk.controller.fpp_sca_problem import CscPattern
+
+    rng = np.random.default_rng(5)
+    seen_duplicates = seen_zeros = False
+    for _ in range(100):
+        n, m = (int(v) for v in rng.integers(1, 25, 2))
+        k = int(rng.integers(0, 80))
+        rows, cols = rng.integers(0, n, k), rng.integers(0, m, k)
+        vals = rng.normal(size=k)
+        vals[rng.random(k) < 0.2] = 0.0  # explicit zeros stay in the pattern (Clarabel)
+        pattern = CscPattern(rows, cols, (n, m))
+        seen_duplicates |= pattern.has_duplicates
+        seen_zeros |= bool((vals == 0.0).any())
+        ref = sp.coo_matrix((vals, (rows, cols)), shape=(n, m)).tocsc()
+        for _ in range(2):  # the pattern is reused with new values
+            got = pattern.matrix(vals)
+            np.testing.assert_array_equal(got.indptr, ref.indptr)
+            np.testing.assert_array_equal(got.indices, ref.indices)
+            np.testing.assert_allclose(got.data, ref.data, rtol=0, atol=1e-12)
+            vals = rng.normal(size=k)
+            ref = sp.coo_matrix((vals, (rows, cols)), shape=(n, m)).tocsc()
+    assert seen_duplicates and seen_zeros
