@@ -66,6 +66,9 @@ class MpcOptions:
             planner's own initial guess: AQP's straight line, FPP-SCA's zero jerk).
         reject_unbalanced: Count a plan the planner reports unbalanced as a failure and
             keep the previous one (else use it, and count it in ``unbalanced``).
+        cold_retry: When the warm-started solve fails, solve again from the planner's own
+            initial guess (a poor warm start can mislead a local method) before counting
+            a failure.
         near_steps: Steps ``0..near_steps`` of each horizon (the measured state's and the
             next ``near_steps``) use ``near_sole_size`` for the rectangle contacts (0: off).
         near_sole_size: ``(length, width)`` of the feet over those steps, in [m] (at most
@@ -98,6 +101,7 @@ class MpcOptions:
     horizon_steps: int = 16
     warm_start: bool = True
     reject_unbalanced: bool = True
+    cold_retry: bool = False
     budget_ms: float = 100.0
     tick_ms: float = 100.0
     forced_failures: frozenset[int] = field(default_factory=frozenset)
@@ -332,7 +336,7 @@ class RecedingHorizonMpc:
             plan = planner.solve(horizon, warm)
         except (SolverError, InfeasibleError) as exc:
             reason = f"{type(exc).__name__}: {exc}"
-            if warm is not None:  # a poor warm start can mislead a local method: retry cold
+            if warm is not None and self.options.cold_retry:
                 try:
                     plan = planner.solve(horizon, None)
                     reason = None

@@ -47,6 +47,10 @@ class LoopOptions:
         forced_mpc_failures: Test hook: MPC tick indices declared failed.
         warm_start: Warm-start each MPC tick from the shifted previous plan.
         reject_unbalanced: Keep the previous plan when a new one is not balanced.
+        cold_retry: Solve a tick again from the planner's own initial guess when the
+            warm-started solve fails (off: over the 7 runs of the issue not one of the
+            52 retries succeeded, and they took a third of FPP-SCA's MPC time on
+            ``walk-hand``).
         velocity_filter_tau: Time constant of a first-order low-pass filter on the
             measured CoM velocity given to the MPC, in [s] (0: none).
         flight_com_height: In flight (no foot active in the contact plan), the height of
@@ -176,6 +180,7 @@ class LoopOptions:
     forced_mpc_failures: frozenset[int] = field(default_factory=frozenset)
     warm_start: bool = True
     reject_unbalanced: bool = True
+    cold_retry: bool = False
     velocity_filter_tau: float = 0.05
     mpc_budget_ms: float = 2000.0
     flight_com_height: float = 0.66

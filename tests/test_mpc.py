@@ -64,6 +64,32 @@ def test_a_failed_update_keeps_the_previous_plan() -> None:
     assert third.ok and third.plan is not first.plan
 
 
+@pytest.mark.parametrize("cold_retry", [False, True])
+def test_a_failed_warm_solve_is_retried_cold_only_when_asked(cold_retry: bool) -> None:
+    from mcwalk.errors import InfeasibleError
+
+    calls: list[bool] = []
+
+    class FailsWarm(AqpPlanner):
+        def solve(self, horizon, warm_start=None):  # type: ignore[no-untyped-def]
+            calls.append(warm_start is not None)
+            if warm_start is not None:
+                raise InfeasibleError("warm start refused (test)", [1], [1.0])
+            return super().solve(horizon, None)
+
+    sc = load_scenario("walk")
+    mpc = RecedingHorizonMpc(sc, FailsWarm(), sc.mass or 0.0,
+                             MpcOptions(cold_retry=cold_retry))
+    first = mpc.update(0.0, sc.com_initial_position, sc.com_initial_velocity)
+    assert first.ok and not any(calls)  # the guide and the first tick: no warm start
+    before = len(calls)
+    second = mpc.update(0.1, first.plan.com[1], first.plan.com_vel[1])
+    assert calls[before:] == ([True, False] if cold_retry else [True])
+    assert second.ok == cold_retry and mpc.failures == (0 if cold_retry else 1)
+    if not cold_retry:
+        assert "warm start refused" in (second.reason or "") and second.plan is first.plan
+
+
 def test_non_finite_measurement_is_refused() -> None:
     from mcwalk.errors import InputError
 
