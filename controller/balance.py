@@ -93,6 +93,59 @@ def check_balance(
                         weight=float(mass * np.linalg.norm(gravity)))
 
 
+def least_contact_force(com: FloatArray, com_acc: FloatArray, others: FloatArray,
+                        point: FloatArray, mass: float, gravity: FloatArray,
+                        tolerance: float = 1e-9) -> float:
+    """The least force a point contact must give for an instant to be balanced, in [N].
+
+    Where more than 3 contact points are active the multipliers of (5) are not unique, and
+    the oracle's NNLS (or AQP's alpha-step) picks one of them: the force it gives a hand is
+    not what the trajectory needs from it. This is: the least ``beta >= 0`` such that
+    ``M (g - xdd) - beta u`` lies in the cone of the other contacts (``u`` the unit vector
+    from the CoM to ``point``). For each facet ``n`` of that cone,
+    ``n . (M (g - xdd)) - beta n . u >= 0`` bounds ``beta`` from below where ``n . u < 0``
+    and from above where ``n . u > 0``.
+
+    Args:
+        com: The CoM ``x``, in [m], shape (3,).
+        com_acc: Its acceleration, in [m/s^2], shape (3,).
+        others: The other active contact points, in [m], shape (n, 3).
+        point: The contact's point ``c_h``, in [m], shape (3,).
+        mass: ``M``, in [kg].
+        gravity: ``g``, in [m/s^2], shape (3,).
+        tolerance: Relative slack of the facet inequalities.
+
+    Returns:
+        ``beta``, or NaN when no force of that contact balances the instant (or the other
+        contacts span no 3-D cone).
+    """
+    from mcwalk.controller.cone_facets import enumerate_facets
+
+    x = np.asarray(com, dtype=float)
+    push = mass * (np.asarray(gravity, dtype=float) - np.asarray(com_acc, dtype=float))
+    to_point = np.asarray(point, dtype=float) - x
+    u = to_point / max(float(np.linalg.norm(to_point)), 1e-12)
+    w = np.asarray(others, dtype=float).reshape(-1, 3) - x
+    if w.shape[0] == 0:
+        return float("nan")
+    facets = enumerate_facets(w)
+    if facets.whole_space:
+        return 0.0
+    if facets.rank < 3:
+        return float("nan")
+    normal = np.cross(w[facets.pairs[:, 0]], w[facets.pairs[:, 1]])
+    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    ny, nu = normal @ push, normal @ u
+    scale = tolerance * float(np.linalg.norm(push))
+    low = nu < -1e-12
+    high = nu > 1e-12
+    if np.any((~low & ~high) & (ny < -scale)):
+        return float("nan")
+    least = max(0.0, float(np.max(ny[low] / nu[low], initial=0.0)))
+    most = float(np.min((ny[high] + scale) / nu[high], initial=np.inf))
+    return least if least <= most * (1 + tolerance) + scale else float("nan")
+
+
 def _check_bounded(com: FloatArray, com_acc: FloatArray, points: FloatArray,
                    active: BoolArray, mass: float, gravity: FloatArray,
                    max_force: FloatArray) -> BalanceCheck:

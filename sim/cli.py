@@ -231,8 +231,10 @@ def _target_lines(summary: dict[str, Any]) -> list[str]:
         lines.append(f"longest flight (no foot or hand in contact) "
                      f"{summary['longest_flight_s']:.3f} s")
     for name, hand in (summary.get("hand_force") or {}).items():
+        needed = hand.get("needed_mean_n", float("nan"))
         lines.append(f"{name}: {hand['measured_mean_n']:.0f} N measured against "
-                     f"{hand['planned_mean_n']:.0f} N planned, force positive over "
+                     f"{hand['planned_mean_n']:.0f} N planned ({needed:.0f} N needed at "
+                     f"least by the planned CoM), force positive over "
                      f"{hand['fraction_in_contact'] * 100:.1f} % of its interval (at least "
                      f"{hand['measured_min_n']:.1f} N)")
     return lines

@@ -19,6 +19,7 @@ from typing import Any, Protocol
 import mujoco
 import numpy as np
 
+from mcwalk.controller.balance import least_contact_force
 from mcwalk.controller.contact_plan import Contact, rotation_from_normal
 from mcwalk.controller.limb_motion import LimbMotion, LimbTarget, smoothstep
 from mcwalk.controller.mpc import MpcOptions, MpcUpdate, RecedingHorizonMpc
@@ -94,16 +95,27 @@ class RunMetrics:
     max_torso_yaw_deg: float = 0.0
     flight_start: float | None = None
     flights: list[tuple[float, float]] = field(default_factory=list)
-    hand_force: dict[str, list[tuple[float, float, float]]] = field(default_factory=dict)
+    hand_force: dict[str, list[tuple[float, float, float, float]]] = field(
+        default_factory=dict)
 
 
-def _hand_force_summary(rows: list[tuple[float, float, float]]) -> dict[str, float]:
-    """A hand's ``hand_force`` summary from its ``(t, planned, measured)`` samples, in [N]."""
+def _hand_force_summary(rows: list[tuple[float, float, float, float]]) -> dict[str, float]:
+    """A hand's ``hand_force`` summary from its ``(t, planned, measured, needed)`` samples.
+
+    ``planned`` is the plan's multiplier's normal force (AQP's alpha-step, FPP-SCA's oracle
+    NNLS), ``needed`` the least normal force with which the plan's instant is balanced
+    (:func:`~mcwalk.controller.balance.least_contact_force`; NaN where none is), in [N].
+    """
     planned = float(np.mean([r[1] for r in rows]))
     measured = [r[2] for r in rows]
+    needed_samples = [r[3] for r in rows if np.isfinite(r[3])]
+    needed = float(np.mean(needed_samples)) if needed_samples else float("nan")
     mean = float(np.mean(measured))
     return {"planned_mean_n": planned, "measured_mean_n": mean,
             "measured_over_planned": mean / max(planned, 1e-9),
+            "needed_mean_n": needed,
+            "measured_over_needed": mean / max(needed, 1e-9) if needed_samples
+            else float("nan"),
             "measured_min_n": float(min(measured)),
             "fraction_in_contact": float(np.mean([f > 0.0 for f in measured]))}
 
@@ -198,6 +210,8 @@ class ClosedLoop:
         self.flight_intervals = flight_intervals(scenario.contact_plan, scenario.duration,
                                                  self.model.opt.timestep)
         self.metrics = RunMetrics()
+        self._needed_plan: Plan | None = None
+        self._needed_cache: dict[tuple[int, int], float] = {}
         self._limb_geom = np.zeros(self.model.ngeom, dtype=bool)  # soles and hands
         limb_geoms = names.FOOT_GEOMS + names.HAND_GEOMS
         self._limb_geom_names = {self.model.geom(g).id: g for g in limb_geoms}
@@ -628,7 +642,30 @@ class ClosedLoop:
             # The hand contacts' geoms are named as the contacts (models.constants).
             measured = float(self.contact_force(contact.name) @ normal)
             self.metrics.hand_force.setdefault(contact.name, []).append(
-                (self.t, planned, measured))
+                (self.t, planned, measured, self._needed_hand_force(plan, k, index)))
+
+    def _needed_hand_force(self, plan: Plan, k: int, contact: int) -> float:
+        """The least normal force of point contact ``contact`` at ``plan``'s instant ``k``.
+
+        In [N] (NaN where no force of it balances the instant); kept for the plan in use.
+        """
+        if self._needed_plan is not plan:  # a new plan: its instants are other ones
+            self._needed_plan, self._needed_cache = plan, {}
+        key = (k, contact)
+        cache = self._needed_cache
+        if key not in cache:
+            samples = self.scenario.contact_plan.sample(plan.times[k:k + 1])
+            own = samples.contact_of_point == contact
+            active = samples.active[0]
+            point = samples.points[0, own][0]
+            beta = least_contact_force(plan.com[k], plan.com_acc[k],
+                                       samples.points[0, active & ~own], point, self.mass,
+                                       np.asarray(self.scenario.gravity, dtype=float))
+            to_com = plan.com[k] - point
+            normal = samples.normals[0, own][0]
+            cache[key] = beta * float(to_com @ normal) / max(float(np.linalg.norm(to_com)),
+                                                             1e-12)
+        return cache[key]
 
     def _accumulate(self) -> None:
         m = self.metrics

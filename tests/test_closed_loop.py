@@ -141,6 +141,9 @@ def test_walk_hand_hand_bears_load() -> None:
     assert hand["fraction_in_contact"] >= 0.75
     assert hand["measured_mean_n"] > 10.0
     assert 0.0 < hand["measured_over_planned"] < 1.0
+    # The least force the planned CoM needs from the hand (51 N) is at most the plan's
+    # multiplier's (65 N), and more than nothing: the hand bears part of the weight.
+    assert 10.0 < hand["needed_mean_n"] <= hand["planned_mean_n"] + 1.0
 
 
 @pytest.mark.parametrize("planner", ["aqp", "fpp-sca"])

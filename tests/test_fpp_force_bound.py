@@ -7,7 +7,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from mcwalk.controller.balance import check_balance
+from mcwalk.controller.aqp import AqpPlanner
+from mcwalk.controller.balance import check_balance, least_contact_force
 from mcwalk.controller.fpp_sca import FppScaOptions, FppScaPlanner
 from mcwalk.controller.fpp_sca_balance import (
     horizon_facets,
@@ -17,6 +18,7 @@ from mcwalk.controller.fpp_sca_balance import (
     triple_products,
 )
 from mcwalk.controller.horizon import Horizon, full_horizon
+from mcwalk.controller.plan import Plan
 from mcwalk.controller.scenario import load_scenario
 
 G = np.array([0.0, 0.0, -9.81])
@@ -132,3 +134,51 @@ def test_fpp_sca_plan_keeps_the_hand_within_its_bound(walk_hand: Horizon) -> Non
                               horizon.contacts.active, horizon.mass, G,
                               max_force=horizon.contacts.max_force)
     assert unbounded.residual[1:].max() > 0.01 * unbounded.weight
+
+
+def test_least_contact_force_is_where_the_bounded_oracle_starts_to_balance(
+        walk_hand: Horizon) -> None:
+    """Below the least force the bounded NNLS leaves a residual, at it none; the plans'
+    own multipliers may give the hand more (they are not unique with 5 or more points)."""
+    _, col = _bounded(walk_hand, 1.0)
+    c = walk_hand.contacts
+    more_than_needed = 0
+    for planner in (FppScaPlanner(FppScaOptions(generators="all")), AqpPlanner()):
+        plan = planner.solve(walk_hand)
+        for k in _hand_steps(walk_hand, col):
+            if k >= walk_hand.num_steps:
+                continue  # AQP's last instant has no acceleration
+            others = c.points[k][c.active[k] & (np.arange(c.points.shape[1]) != col)]
+            least = least_contact_force(plan.com[k], plan.com_acc[k], others,
+                                        c.points[k, col], walk_hand.mass, G)
+            assert least > 1.0  # the hand is needed here (the CoM beside the stance foot)
+
+            def residual(bound: float, k: int = k, plan: Plan = plan) -> float:
+                max_force = c.max_force.copy()
+                max_force[col] = bound
+                return float(check_balance(plan.com[k:k + 1], plan.com_acc[k:k + 1],
+                                           c.points[k:k + 1], c.active[k:k + 1],
+                                           walk_hand.mass, G, max_force=max_force
+                                           ).residual[0])
+
+            assert residual(least * (1 + 1e-6)) < 1e-6
+            assert residual(least - 0.5) > 0.1
+            chosen = _hand_force(walk_hand, col, plan.com, plan.alpha)[k]
+            assert chosen >= least * (1 - 1e-6)
+            more_than_needed += int(chosen > least + 1.0)
+    assert more_than_needed > 0  # the multipliers' pick is not the least force
+
+
+def test_least_contact_force_is_nan_where_nothing_balances_and_zero_where_unneeded() -> None:
+    feet = np.array([[0.1, 0.05, 0.0], [-0.1, 0.05, 0.0], [-0.1, -0.05, 0.0],
+                     [0.1, -0.05, 0.0]])
+    hand = np.array([0.0, -0.5, 0.9])
+    over = least_contact_force(np.array([0.0, 0.0, 0.6]), np.zeros(3), feet, hand, 30.0, G)
+    assert over == 0.0  # the CoM over the foot: no hand force needed
+    # Far beside the foot on the hand's side, the hand's push (away from it) balances...
+    beside = least_contact_force(np.array([0.0, -0.2, 0.6]), np.zeros(3), feet, hand,
+                                 30.0, G)
+    assert beside > 0.0
+    # ... but not on the other side: pushing away from the hand only makes it worse.
+    assert np.isnan(least_contact_force(np.array([0.0, 0.3, 0.6]), np.zeros(3), feet, hand,
+                                        30.0, G))
