@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from collections.abc import Sequence
@@ -231,10 +232,11 @@ def _target_lines(summary: dict[str, Any]) -> list[str]:
         lines.append(f"longest flight (no foot or hand in contact) "
                      f"{summary['longest_flight_s']:.3f} s")
     for name, hand in (summary.get("hand_force") or {}).items():
-        needed = hand.get("needed_mean_n", float("nan"))
+        needed = float(hand.get("needed_mean_n", float("nan")))
+        least = (f" ({needed:.0f} N needed at least by the planned CoM)"
+                 if math.isfinite(needed) else "")
         lines.append(f"{name}: {hand['measured_mean_n']:.0f} N measured against "
-                     f"{hand['planned_mean_n']:.0f} N planned ({needed:.0f} N needed at "
-                     f"least by the planned CoM), force positive over "
+                     f"{hand['planned_mean_n']:.0f} N planned{least}, force positive over "
                      f"{hand['fraction_in_contact'] * 100:.1f} % of its interval (at least "
                      f"{hand['measured_min_n']:.1f} N)")
     return lines

@@ -113,11 +113,16 @@ def test_run_text_output_states_the_targets_the_flight_and_the_hands() -> None:
                "final_com_error_m": 0.002, "longest_flight_s": 0.0,
                "hand_force": {"right_hand": {"measured_mean_n": 44.8, "planned_mean_n": 64.6,
                                              "fraction_in_contact": 1.0,
-                                             "measured_min_n": 6.69}}}
+                                             "measured_min_n": 6.69,
+                                             "needed_mean_n": 51.2}}}
     lines = _target_lines(summary)
     assert lines[0].endswith("met") and "worst foot 1.4 cm" in lines[0]
-    assert lines[1] == ("right_hand: 45 N measured against 65 N planned, force positive "
-                        "over 100.0 % of its interval (at least 6.7 N)")
+    assert lines[1] == ("right_hand: 45 N measured against 65 N planned (51 N needed at "
+                        "least by the planned CoM), force positive over 100.0 % of its "
+                        "interval (at least 6.7 N)")
+    # A summary without the needed force (an older log's) leaves it out.
+    del summary["hand_force"]["right_hand"]["needed_mean_n"]  # type: ignore[index]
+    assert "needed" not in _target_lines(summary)[1]
     missed = _target_lines({**summary, "final_foot_error_m": 0.03, "hand_force": {},
                             "longest_flight_s": 0.324})
     assert missed[0].endswith("missed")
