@@ -16,6 +16,7 @@ from mcwalk.controller.balance import (
     BalanceCheck,
     check_balance,
     friction_cone_margin,
+    least_contact_force,
     projected_zmp,
 )
 from mcwalk.controller.contact_plan import FloatArray
@@ -51,7 +52,7 @@ def evaluate(plan: Plan, horizon: Horizon, tolerance: float = 0.01) -> PlanRepor
     sel[0] = sel[0] and plan.stats.planner == "aqp"  # FPP-SCA's x_0 state is given
     c = horizon.contacts
     oracle = check_balance(plan.com[sel], plan.com_acc[sel], c.points[sel], c.active[sel],
-                           horizon.mass, horizon.gravity)
+                           horizon.mass, horizon.gravity, max_force=c.max_force)
     zmp = projected_zmp(plan.com, plan.com_acc, horizon.gravity, c.support_height)
     margin = friction_cone_margin(plan.com, c.points, c.normals, c.mu)
     cone_min = float(margin[c.active].min()) if c.active.any() else 0.0
@@ -78,7 +79,48 @@ def summary(report: PlanReport, scenario: str) -> dict[str, Any]:
         "max_slack": s.max_slack,
         "feasible": report.feasible,
         "status": s.status,
+        "hand_force": hand_forces(report),
     }
+
+
+def hand_forces(report: PlanReport) -> dict[str, dict[str, float]]:
+    """Each point contact's (hand's) normal force over its active instants, in [N].
+
+    ``planned``: from the plan's multipliers (AQP's alpha-step, else the oracle's NNLS);
+    ``needed``: the least force with which the planned instant is balanced
+    (:func:`~mcwalk.controller.balance.least_contact_force`). With 5 or more active
+    points the multipliers are not unique, so the two differ.
+    """
+    p, c = report.plan, report.horizon.contacts
+    alpha = p.alpha if p.alpha is not None else report_alpha(report)
+    sel = np.asarray(p.acc_defined, dtype=bool).copy()
+    sel[0] = sel[0] and p.stats.planner == "aqp"
+    out: dict[str, dict[str, float]] = {}
+    for index, (name, kind) in enumerate(zip(c.names, c.kinds, strict=True)):
+        cols = np.flatnonzero(c.contact_of_point == index)
+        if kind != "point" or cols.size != 1:
+            continue
+        col = int(cols[0])
+        steps = np.flatnonzero(c.active[:, col] & sel)
+        if steps.size == 0:
+            continue
+        planned, needed = [], []
+        for k in steps:
+            to_com = p.com[k] - c.points[k, col]
+            normal = float(to_com @ c.normals[k, col]) / max(float(np.linalg.norm(to_com)),
+                                                              1e-12)
+            planned.append(float(alpha[k, col]) * float(np.linalg.norm(to_com)) * normal)
+            others = c.points[k][c.active[k] & (np.arange(c.num_points) != col)]
+            needed.append(least_contact_force(p.com[k], p.com_acc[k], others,
+                                              c.points[k, col], report.horizon.mass,
+                                              report.horizon.gravity) * normal)
+        finite = [v for v in needed if np.isfinite(v)]
+        out[name] = {"planned_mean_n": float(np.mean(planned)),
+                     "planned_max_n": float(np.max(planned)),
+                     "needed_mean_n": float(np.mean(finite)) if finite else float("nan"),
+                     "needed_max_n": float(np.max(finite)) if finite else float("nan"),
+                     "max_force_n": float(c.max_force[col])}
+    return out
 
 
 def save_npz(report: PlanReport, path: Path) -> None:

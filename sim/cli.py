@@ -105,6 +105,13 @@ def cmd_plan(args: argparse.Namespace) -> int:
         print(f"  oracle balance residual max: {info['balance_residual_max']:.3g} N "
               f"({100 * info['balance_residual_max_relative']:.3g} % of M|g|), "
               f"feasible: {info['feasible']}")
+        for name, hand in info["hand_force"].items():
+            bound = (f", bound {hand['max_force_n']:.0f} N"
+                     if math.isfinite(hand["max_force_n"]) else "")
+            print(f"  {name}: normal force {hand['planned_mean_n']:.1f} N on average, at most "
+                  f"{hand['planned_max_n']:.1f} N from the multipliers; the planned CoM needs "
+                  f"{hand['needed_mean_n']:.1f} N on average, at most "
+                  f"{hand['needed_max_n']:.1f} N{bound}")
         for key_name in ("saved", "plots"):
             if key_name in info:
                 print(f"  {key_name}: {info[key_name]}")

@@ -1,4 +1,4 @@
-"""FPP-SCA's force bound on a limb (a hand): the moved-out facets and the planner with them."""
+"""A hand's force: FPP-SCA's bound on it, the least force a plan needs, their reports."""
 
 from __future__ import annotations
 
@@ -182,3 +182,21 @@ def test_least_contact_force_is_nan_where_nothing_balances_and_zero_where_unneed
     # ... but not on the other side: pushing away from the hand only makes it worse.
     assert np.isnan(least_contact_force(np.array([0.0, 0.3, 0.6]), np.zeros(3), feet, hand,
                                         30.0, G))
+
+
+def test_plan_summary_reports_the_hands_planned_and_needed_forces(
+        walk_hand: Horizon) -> None:
+    from mcwalk.controller.plan_summary import evaluate, hand_forces
+
+    plan = AqpPlanner().solve(walk_hand)
+    hands = hand_forces(evaluate(plan, walk_hand))
+    assert list(hands) == ["right_hand"]
+    hand = hands["right_hand"]
+    # Measured: 91 N from AQP's multipliers, 28 N needed by its CoM.
+    assert 10.0 < hand["needed_mean_n"] < hand["planned_mean_n"] - 10.0
+    assert hand["needed_max_n"] <= hand["planned_max_n"] and hand["max_force_n"] == np.inf
+    bounded, _ = _bounded(walk_hand, 40.0)
+    capped = hand_forces(evaluate(AqpPlanner().solve(bounded), bounded))["right_hand"]
+    assert capped["planned_max_n"] <= 40.0 + 1e-6 and capped["max_force_n"] == 40.0
+    assert hand_forces(evaluate(AqpPlanner().solve(full_horizon(load_scenario("walk"))),
+                                full_horizon(load_scenario("walk")))) == {}
