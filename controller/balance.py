@@ -95,7 +95,7 @@ def check_balance(
 
 def least_contact_force(com: FloatArray, com_acc: FloatArray, others: FloatArray,
                         point: FloatArray, mass: float, gravity: FloatArray,
-                        tolerance: float = 1e-9) -> float:
+                        tolerance: float = 1e-9, normal: FloatArray | None = None) -> float:
     """The least force a point contact must give for an instant to be balanced, in [N].
 
     Where more than 3 contact points are active the multipliers of (5) are not unique, and
@@ -114,10 +114,11 @@ def least_contact_force(com: FloatArray, com_acc: FloatArray, others: FloatArray
         mass: ``M``, in [kg].
         gravity: ``g``, in [m/s^2], shape (3,).
         tolerance: Relative slack of the facet inequalities.
+        normal: A unit surface normal: return the force's component along it instead.
 
     Returns:
-        ``beta``, or NaN when no force of that contact balances the instant (or the other
-        contacts span no 3-D cone).
+        ``beta`` (or its normal component), NaN when no force of that contact balances the
+        instant (or the other contacts span no 3-D cone).
     """
     from mcwalk.controller.cone_facets import enumerate_facets
 
@@ -133,9 +134,9 @@ def least_contact_force(com: FloatArray, com_acc: FloatArray, others: FloatArray
         return 0.0
     if facets.rank < 3:
         return float("nan")
-    normal = np.cross(w[facets.pairs[:, 0]], w[facets.pairs[:, 1]])
-    normal /= np.linalg.norm(normal, axis=1)[:, None]
-    ny, nu = normal @ push, normal @ u
+    facet = np.cross(w[facets.pairs[:, 0]], w[facets.pairs[:, 1]])
+    facet /= np.linalg.norm(facet, axis=1)[:, None]
+    ny, nu = facet @ push, facet @ u
     scale = tolerance * float(np.linalg.norm(push))
     low = nu < -1e-12
     high = nu > 1e-12
@@ -143,7 +144,10 @@ def least_contact_force(com: FloatArray, com_acc: FloatArray, others: FloatArray
         return float("nan")
     least = max(0.0, float(np.max(ny[low] / nu[low], initial=0.0)))
     most = float(np.min((ny[high] + scale) / nu[high], initial=np.inf))
-    return least if least <= most * (1 + tolerance) + scale else float("nan")
+    if least > most * (1 + tolerance) + scale:
+        return float("nan")
+    # The force on the robot is beta (x - c) / |x - c| = -beta u.
+    return least if normal is None else -least * float(u @ np.asarray(normal, dtype=float))
 
 
 def _check_bounded(com: FloatArray, com_acc: FloatArray, points: FloatArray,

@@ -122,7 +122,7 @@ def quadratic_forms(point_a: FloatArray, point_b: FloatArray, gravity: FloatArra
     """``A, q, b`` of (14) such that ``-tau(u) = u^T A u + q^T u - b`` (see the module).
 
     With ``bound_point`` ``c_h`` and ``bound_gain`` ``k`` (a limb's force bound, see
-    :func:`bounded_facets`) the constraint is ``(w_a x w_b) . (g - a - k (c_h - p)) >= 0``.
+    :func:`bounded_generators`) the constraint is ``(w_a x w_b) . (g - a - k (c_h - p)) >= 0``.
     Its extra term ``k (w_a x w_b) . (c_h - p) = k det[c_a - p, c_b - p, c_h - p]`` is
     affine in ``p`` (every product of two ``p`` cancels in the determinant):
     ``k ((c_a x c_b) . c_h + (c_h x d - c_a x c_b) . p)``, so ``A`` is unchanged.
@@ -193,7 +193,7 @@ class HorizonFacets:
         step: The step ``i`` (1..K) of each facet, shape (F,).
         point_a: ``c_a`` of each facet, in [m], shape (F, 3).
         point_b: ``c_b`` of each facet, in [m], shape (F, 3).
-        bound_point: For a force-bounded facet (see :func:`bounded_facets`), the bounded
+        bound_point: For a force-bounded facet (see :func:`bounded_generators`), the bounded
             contact's point ``c_h``, in [m], shape (F, 3) (0 for a plain facet).
         bound_accel: Its force bound over the mass, ``F_h / M``, in [m/s^2], shape (F,)
             (0: a plain facet of (12)).
@@ -272,7 +272,7 @@ def bounded_generators(horizon: Horizon, choice: GeneratorChoice = "paper"
         for o in owners:
             rest = balance_generators(contacts, i, choice, exclude=int(o))
             if rest.shape[0] < 3:
-                continue  # the others alone span no 3-D cone: (12) bounds nothing here
+                continue  # the others alone span no 3-D cone: the bound is not imposed
             own = contacts.contact_of_point == o
             point = contacts.points[i, own & contacts.active[i]].mean(axis=0)
             force = float(contacts.max_force[own][0])
@@ -281,15 +281,20 @@ def bounded_generators(horizon: Horizon, choice: GeneratorChoice = "paper"
 
 
 def _enumerate(members: list[tuple[int, FloatArray]], positions: FloatArray,
-               horizon: Horizon) -> tuple[NDArray[np.int64], NDArray[np.int64],
-                                          FloatArray, FloatArray]:
-    """Facets of same-size cones: (member index, step, c_a, c_b) of each, in order."""
+               horizon: Horizon, strict: bool = True
+               ) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray, FloatArray]:
+    """Facets of same-size cones: (member index, step, c_a, c_b) of each, in order.
+
+    A cone of rank < 3 raises (``strict``) or has no facet.
+    """
     member_steps = np.array([i for i, _ in members], dtype=np.int64)
     points = np.stack([pts for _, pts in members])  # (S, n, 3)
     count, pair_a, pair_b, rank, _ = facet_pairs_batch(
         points - positions[member_steps][:, None, :])
     flat = np.flatnonzero(rank < 3)
-    if flat.size:
+    if flat.size and not strict:
+        count = np.where(rank < 3, 0, count)
+    elif flat.size:
         i = int(member_steps[flat[0]])
         raise InputError(
             f"fpp-sca: at step {i} (t = {horizon.times[i]:.3f} s) the active "
@@ -341,7 +346,8 @@ def horizon_facets(horizon: Horizon, positions: FloatArray,
             by_size.setdefault(rest.shape[0], []).append(m)
         for indices in by_size.values():
             members = [(bounded[m][0], bounded[m][1]) for m in indices]
-            which, step, a, b = _enumerate(members, positions, horizon)
+            # The others' cone may be flat seen from the CoM: the bound is not imposed then.
+            which, step, a, b = _enumerate(members, positions, horizon, strict=False)
             steps.append(step)
             first.append(a)
             second.append(b)

@@ -89,7 +89,8 @@ def hand_forces(report: PlanReport) -> dict[str, dict[str, float]]:
     ``planned``: from the plan's multipliers (AQP's alpha-step, else the oracle's NNLS);
     ``needed``: the least force with which the planned instant is balanced
     (:func:`~mcwalk.controller.balance.least_contact_force`). With 5 or more active
-    points the multipliers are not unique, so the two differ.
+    points the multipliers are not unique, so the two differ. ``max_force_n`` is the
+    contact's bound (inf, ``null`` in JSON, when it has none).
     """
     p, c = report.plan, report.horizon.contacts
     alpha = p.alpha if p.alpha is not None else report_alpha(report)
@@ -106,14 +107,13 @@ def hand_forces(report: PlanReport) -> dict[str, dict[str, float]]:
             continue
         planned, needed = [], []
         for k in steps:
-            to_com = p.com[k] - c.points[k, col]
-            normal = float(to_com @ c.normals[k, col]) / max(float(np.linalg.norm(to_com)),
-                                                              1e-12)
-            planned.append(float(alpha[k, col]) * float(np.linalg.norm(to_com)) * normal)
+            planned.append(float(alpha[k, col] * (p.com[k] - c.points[k, col])
+                                 @ c.normals[k, col]))
             others = c.points[k][c.active[k] & (np.arange(c.num_points) != col)]
             needed.append(least_contact_force(p.com[k], p.com_acc[k], others,
                                               c.points[k, col], report.horizon.mass,
-                                              report.horizon.gravity) * normal)
+                                              report.horizon.gravity,
+                                              normal=c.normals[k, col]))
         finite = [v for v in needed if np.isfinite(v)]
         out[name] = {"planned_mean_n": float(np.mean(planned)),
                      "planned_max_n": float(np.max(planned)),

@@ -658,13 +658,10 @@ class ClosedLoop:
             own = samples.contact_of_point == contact
             active = samples.active[0]
             point = samples.points[0, own][0]
-            beta = least_contact_force(plan.com[k], plan.com_acc[k],
-                                       samples.points[0, active & ~own], point, self.mass,
-                                       np.asarray(self.scenario.gravity, dtype=float))
-            to_com = plan.com[k] - point
-            normal = samples.normals[0, own][0]
-            cache[key] = beta * float(to_com @ normal) / max(float(np.linalg.norm(to_com)),
-                                                             1e-12)
+            cache[key] = least_contact_force(
+                plan.com[k], plan.com_acc[k], samples.points[0, active & ~own], point,
+                self.mass, np.asarray(self.scenario.gravity, dtype=float),
+                normal=samples.normals[0, own][0])
         return cache[key]
 
     def _accumulate(self) -> None:

@@ -179,6 +179,13 @@ def test_least_contact_force_is_nan_where_nothing_balances_and_zero_where_unneed
     beside = least_contact_force(np.array([0.0, -0.2, 0.6]), np.zeros(3), feet, hand,
                                  30.0, G)
     assert beside > 0.0
+    # Its component along the wall's normal (+y): the force on the robot points from the
+    # hand to the CoM.
+    com = np.array([0.0, -0.2, 0.6])
+    along = least_contact_force(com, np.zeros(3), feet, hand, 30.0, G,
+                                normal=np.array([0.0, 1.0, 0.0]))
+    unit = (com - hand) / np.linalg.norm(com - hand)
+    assert along == pytest.approx(beside * unit[1]) and along > 0.0
     # ... but not on the other side: pushing away from the hand only makes it worse.
     assert np.isnan(least_contact_force(np.array([0.0, 0.3, 0.6]), np.zeros(3), feet, hand,
                                         30.0, G))
