@@ -106,6 +106,8 @@ JSON_SCHEMAS: Final[dict[str, tuple[str, dict[str, Any]]]] = {
                             "description": "contact surface vertices in world [m]"},
                 "planned_force": {**_VEC3, "description": "[N], world frame"},
                 "measured_force": {**_VEC3, "description": "[N], world frame"},
+                "needed_force": {**_VEC3, "description": "a hand's least force balancing "
+                                 "the planned instant [N], world frame"},
             },
             "required": ["name", "active", "planned_force", "measured_force"],
         }},

@@ -211,7 +211,7 @@ class ClosedLoop:
                                                  self.model.opt.timestep)
         self.metrics = RunMetrics()
         self._needed_plan: Plan | None = None
-        self._needed_cache: dict[tuple[int, int], float] = {}
+        self._needed_cache: dict[tuple[int, int], np.ndarray] = {}
         self._limb_geom = np.zeros(self.model.ngeom, dtype=bool)  # soles and hands
         limb_geoms = names.FOOT_GEOMS + names.HAND_GEOMS
         self._limb_geom_names = {self.model.geom(g).id: g for g in limb_geoms}
@@ -642,12 +642,15 @@ class ClosedLoop:
             # The hand contacts' geoms are named as the contacts (models.constants).
             measured = float(self.contact_force(contact.name) @ normal)
             self.metrics.hand_force.setdefault(contact.name, []).append(
-                (self.t, planned, measured, self._needed_hand_force(plan, k, index)))
+                (self.t, planned, measured,
+                 float(self.needed_contact_force(plan, k, index) @ normal)))
 
-    def _needed_hand_force(self, plan: Plan, k: int, contact: int) -> float:
-        """The least normal force of point contact ``contact`` at ``plan``'s instant ``k``.
+    def needed_contact_force(self, plan: Plan, k: int, contact: int) -> np.ndarray:
+        """The least force of point contact ``contact`` balancing ``plan``'s instant ``k``.
 
-        In [N] (NaN where no force of it balances the instant); kept for the plan in use.
+        The force on the robot, in world [N], shape (3,): along ``x - c`` with the size of
+        :func:`~mcwalk.controller.balance.least_contact_force` (NaN where no force of that
+        contact balances the instant). Kept for the plan in use; the recorder reads it too.
         """
         if self._needed_plan is not plan:  # a new plan: its instants are other ones
             self._needed_plan, self._needed_cache = plan, {}
@@ -658,10 +661,11 @@ class ClosedLoop:
             own = samples.contact_of_point == contact
             active = samples.active[0]
             point = samples.points[0, own][0]
-            cache[key] = least_contact_force(
+            beta = least_contact_force(
                 plan.com[k], plan.com_acc[k], samples.points[0, active & ~own], point,
-                self.mass, np.asarray(self.scenario.gravity, dtype=float),
-                normal=samples.normals[0, own][0])
+                self.mass, np.asarray(self.scenario.gravity, dtype=float))
+            to_com = plan.com[k] - point
+            cache[key] = beta * to_com / max(float(np.linalg.norm(to_com)), 1e-12)
         return cache[key]
 
     def _accumulate(self) -> None:

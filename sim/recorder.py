@@ -272,7 +272,8 @@ class Recorder:
     def contacts(self, t: float, names: Sequence[str], planned_forces: ArrayLike,
                  measured_forces: ArrayLike, *, active: Sequence[bool] | None = None,
                  positions: ArrayLike | None = None,
-                 polygons: Sequence[ArrayLike] | None = None) -> None:
+                 polygons: Sequence[ArrayLike] | None = None,
+                 needed_forces: ArrayLike | None = None) -> None:
         """Log ``/contacts``: per contact, planned and measured force.
 
         Args:
@@ -285,6 +286,9 @@ class Recorder:
                 forces there).
             polygons: Each contact's surface vertices in world, in [m] (the plots draw
                 footprints from them).
+            needed_forces: The least force of each contact with which the planned instant
+                is balanced, in world [N], shape (N, 3); a row with NaN (a foot's, or none
+                balances) is left out of that contact's entry.
         """
         planned = np.asarray(planned_forces, dtype=float).reshape(-1, 3)
         measured = np.asarray(measured_forces, dtype=float).reshape(-1, 3)
@@ -299,6 +303,10 @@ class Recorder:
                 entry["position"] = _vec3(np.asarray(positions, dtype=float).reshape(-1, 3)[i])
             if polygons is not None:
                 entry["polygon"] = np.asarray(polygons[i], dtype=float).tolist()
+            if needed_forces is not None:
+                needed = np.asarray(needed_forces, dtype=float).reshape(-1, 3)[i]
+                if np.isfinite(needed).all():
+                    entry["needed_force"] = _vec3(needed)
             entries.append(entry)
         self._log_json(topics.CONTACTS, t, {"contacts": entries})
 

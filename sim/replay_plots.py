@@ -2,7 +2,8 @@
 
 ``com_xy.png``: the horizontal CoM path, measured and referenced, with the ZMP and the
 contact footprints (the paper's top views); ``com_z.png``: CoM height over time;
-``contact_forces.png``: per contact, planned and measured force magnitude;
+``contact_forces.png``: per contact, planned and measured force magnitude (a hand's also
+the least force its planned CoM needs);
 ``mpc_solve_ms.png``: MPC solve time per update, failures marked; ``balance.png``: |dL/dt|
 and the balance oracle's residual.
 """
@@ -47,8 +48,9 @@ def _force_series(contacts: TopicData, key: str) -> dict[str, np.ndarray]:
     series = {name: np.full(len(contacts), np.nan) for name in names}
     for i, msg in enumerate(contacts.messages):
         for c in msg.get("contacts", []):
-            f = c[key]
-            series[c["name"]][i] = float(np.linalg.norm([f["x"], f["y"], f["z"]]))
+            f = c.get(key)  # ``needed_force``: hands only, and not in older logs
+            if f is not None:
+                series[c["name"]][i] = float(np.linalg.norm([f["x"], f["y"], f["z"]]))
     return series
 
 
@@ -100,10 +102,14 @@ def plot_com_z(log: LogData, path: Path) -> Path:
 
 
 def plot_contact_forces(log: LogData, path: Path) -> Path:
-    """Per contact: planned (dashed) and measured (solid) force magnitude, in [N]."""
+    """Per contact: planned (dashed) and measured (solid) force magnitude, in [N].
+
+    A hand also gets the least force its planned CoM needs (dotted), where the log has it.
+    """
     contacts = log.topic(topics.CONTACTS)
     planned = _force_series(contacts, "planned_force")
     measured = _force_series(contacts, "measured_force")
+    needed = _force_series(contacts, "needed_force")
     rows = max(1, len(planned))
     fig = Figure(figsize=(7.0, 1.6 * rows + 0.6))
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
@@ -112,6 +118,9 @@ def plot_contact_forces(log: LogData, path: Path) -> Path:
     for ax, name in zip(axes, planned, strict=False):
         ax.plot(contacts.times, planned[name], "--", label="planned")
         ax.plot(contacts.times, measured[name], "-", label="measured")
+        if np.isfinite(needed.get(name, np.full(1, np.nan))).any():
+            ax.plot(contacts.times, needed[name], ":", label="needed by the plan")
+            ax.legend(loc="upper right", fontsize="small")
         ax.set_ylabel(f"{name}\n|f| [N]")
     axes[0].legend(loc="upper right", fontsize="small")
     axes[-1].set_xlabel("t [s]")

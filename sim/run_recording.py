@@ -16,7 +16,7 @@ family at ``hz`` is logged every ``floor(ik_rate / hz)`` IK ticks, so at least a
 - ``qpos_hz`` (31.25 Hz): ``/qpos`` and ``/joint_states`` (the video replays ``/qpos`` at
   30 fps);
 - ``contacts_hz`` (50 Hz): ``/contacts`` (per contact: planned and measured force,
-  measured point), ``/balance``;
+  measured point; for a hand also the least force the planned CoM needs), ``/balance``;
 - ``scene_hz`` (25 Hz): ``/scene`` (support polygons, contact points, force arrows,
   CoM, ZMP);
 - with ``/tf``: ``/ik`` (the solve time of that IK tick).
@@ -179,6 +179,7 @@ class RunRecorder:
         contacts = loop.scenario.contact_plan.contacts
         self._contact_names = [c.name for c in contacts]
         self._contact_rect = np.array([c.kind == "rectangle" for c in contacts])
+        self._contact_point = np.array([c.kind == "point" for c in contacts], dtype=bool)
         self._sites = [m.site(names.CONTACT_SITE_OF[c.name]).id for c in contacts]
         self._gravity = np.asarray(loop.scenario.gravity, dtype=float)
         self._setup_done = True
@@ -285,9 +286,12 @@ class RunRecorder:
             return
         i, planned, measured, sites = self._contact_state(loop, t)
         polygons = view.polygons(i) if with_polygons else None
+        needed = np.full((len(self._contact_names), 3), np.nan)
+        for c in np.flatnonzero(self._contact_point & view.active[i]):
+            needed[c] = loop.needed_contact_force(view.plan, i, int(c))
         self.recorder.contacts(t, self._contact_names, planned, measured,
                                active=view.active[i].tolist(), positions=sites,
-                               polygons=polygons)
+                               polygons=polygons, needed_forces=needed)
         self.recorder.balance(t, loop.dldt, view.residual(i))
         self._last_contacts_t = t
 

@@ -263,6 +263,28 @@ def test_tracking_error_against_the_current_plan() -> None:
     assert com_tracking_errors(measured, plans) == pytest.approx([0.0, 1.0, 3.0])
 
 
+def test_needed_force_is_written_for_the_contacts_that_have_one(tmp_path: Path) -> None:
+    from mcwalk.sim.replay_plots import _force_series, plot_contact_forces
+
+    path = tmp_path / "needed.mcap"
+    names = ["left_foot", "right_hand"]
+    with synthetic_recorder(path) as rec:
+        for k, hand in enumerate([np.nan, 40.0, 50.0]):
+            needed = np.array([[np.nan] * 3, [0.0, hand, 0.0]])
+            rec.contacts(0.02 * k, names, np.zeros((2, 3)), np.zeros((2, 3)),
+                         needed_forces=needed)
+    contacts = read_log(path).topic(topics.CONTACTS)
+    entries = [{c["name"]: c for c in m["contacts"]} for m in contacts.messages]
+    assert all("needed_force" not in e["left_foot"] for e in entries)
+    assert "needed_force" not in entries[0]["right_hand"]  # NaN: no force balances it
+    assert entries[2]["right_hand"]["needed_force"]["y"] == 50.0
+    series = _force_series(contacts, "needed_force")
+    np.testing.assert_array_equal(series["right_hand"], [np.nan, 40.0, 50.0])
+    assert np.isnan(series["left_foot"]).all()
+    plot = plot_contact_forces(read_log(path), tmp_path / "contact_forces.png")
+    assert plot.stat().st_size > 10_000
+
+
 def test_plots_and_video(log_path: Path, tmp_path: Path) -> None:
     log = read_log(log_path)
     written = plot_log(log, tmp_path / "plots")

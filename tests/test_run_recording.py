@@ -184,6 +184,22 @@ def test_round_trip_with_the_plain_mcap_reader(walk_run: tuple[Path, dict[str, A
     assert weight > 300.0 and sum(c["measured_force"]["z"] for c in contacts) > 0.5 * weight
 
 
+def test_walk_hand_log_has_the_hands_needed_force(tmp_path: Path) -> None:
+    path = tmp_path / "walk-hand.mcap"
+    out = _mcwalk("run", "walk-hand", "--planner", "aqp", "--json", "--out", str(path))
+    summary = _last_json(out.stdout)
+    contacts = read_log(path).topic(topics.CONTACTS)
+    needed = [float(np.linalg.norm([c["needed_force"][k] for k in "xyz"]))
+              for m in contacts.messages for c in m["contacts"]
+              if c["name"] == "right_hand" and "needed_force" in c]
+    assert all("needed_force" not in c for m in contacts.messages for c in m["contacts"]
+               if c["name"] != "right_hand")
+    # The hand's planned interval (1.8-2.6 s) at the log's 50 Hz: 39 samples or so.
+    assert len(needed) > 30
+    # The normal component the summary averages (51 N) is at most the magnitude logged.
+    assert summary["hand_force"]["right_hand"]["needed_mean_n"] <= np.mean(needed) + 1e-6
+
+
 def test_replay_summary_matches_the_run(walk_run: tuple[Path, dict[str, Any]]) -> None:
     path, summary = walk_run
     out = _mcwalk("replay", str(path), "--json")
