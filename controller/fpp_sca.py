@@ -123,6 +123,7 @@ class FppScaPlanner:
         slack_hist: list[float] = []
         ms_hist: list[float] = []
         iterations, rebuilds, slack = 0, 0, np.zeros(0)
+        stalled = False
         generators = horizon_generators(horizon, choice)
         bounded = bounded_generators(horizon, choice)
         facets = HorizonFacets(step=np.zeros(0, dtype=np.int64), point_a=np.zeros((0, 3)),
@@ -145,16 +146,22 @@ class FppScaPlanner:
             j2_hist.append(objective_j2(horizon, states, jerk, o))
             slack_hist.append(float(slack.max(initial=0.0)))
             ms_hist.append(1e3 * (time.perf_counter() - tick))
-            if len(j2_hist) >= 2 and slack_hist[-1] <= o.slack_limit(float(np.linalg.norm(g))) \
+            limit = o.slack_limit(float(np.linalg.norm(g)))
+            if len(j2_hist) >= 2 and slack_hist[-1] <= limit \
                     and abs(j2_hist[-1] - j2_hist[-2]) <= o.relative_tolerance * abs(j2_hist[-1]):
                 break
+            if o.stall_decrease is not None and len(slack_hist) >= 3 \
+                    and slack_hist[-1] > o.stall_factor * limit \
+                    and slack_hist[-1] >= (1.0 - o.stall_decrease) * slack_hist[-2]:
+                stalled = True
+                break
         return self._finish(horizon, states, jerk, facets, slack, j2_hist, slack_hist, ms_hist,
-                            iterations, rebuilds, start)
+                            iterations, rebuilds, start, stalled)
 
     def _finish(self, horizon: Horizon, states: FloatArray, jerk: FloatArray,
                 facets: HorizonFacets, slack: FloatArray, j2_hist: list[float],
                 slack_hist: list[float], ms_hist: list[float], iterations: int,
-                rebuilds: int, start: float) -> Plan:
+                rebuilds: int, start: float, stalled: bool = False) -> Plan:
         """Judge the last succession with the oracle; build the plan or raise."""
         o = self.options
         g = np.asarray(horizon.gravity, dtype=float)
@@ -177,7 +184,8 @@ class FppScaPlanner:
                 f"{bad.tolist()} stay infeasible (oracle residual up to "
                 f"{residual[worst]:.3g} N = {100 * residual[worst] / check.weight:.2g}% of "
                 f"M|g| at step {worst}, t = {horizon.times[worst]:.2f} s; slack up to "
-                f"{step_slack[bad].max():.3g} m/s^2)")
+                f"{step_slack[bad].max():.3g} m/s^2"
+                f"{'; stopped: the slack stalled' if stalled else ''})")
             if o.on_infeasible == "raise":
                 raise InfeasibleError(message, bad.tolist(), [float(residual[i]) for i in bad])
         stats = SolveStats(
@@ -188,6 +196,7 @@ class FppScaPlanner:
             max_slack=max_slack,
             extra={"succession_ms": ms_hist, "facets": facets.count,
                    "solver_rebuilds": rebuilds, "slack_penalty": o.slack_penalty,
+                   "stalled": stalled,
                    "generators": o.generators, "infeasible_steps": bad.tolist(),
                    "message": message,
                    "balance_residual_max": float(residual[1:].max(initial=0.0)),

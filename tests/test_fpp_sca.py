@@ -203,3 +203,27 @@ def test_csc_pattern_matches_scipy_tocsc_with_duplicates_and_zeros() -> None:
             vals = rng.normal(size=k)
             ref = sp.coo_matrix((vals, (rows, cols)), shape=(n, m)).tocsc()
     assert seen_duplicates and seen_zeros
+
+
+def test_a_stalled_slack_stops_the_successions_early() -> None:
+    from mcwalk.controller.horizon import sub_horizon
+
+    sc = load_scenario("walk")
+    # The CoM 12 cm behind the feet at rest: no plan balances its first step.
+    h = sub_horizon(sc, 0.0, 16, np.array([-0.12, 0.0, 0.6]), np.zeros(3),
+                    sc.com_final_position, None, sc.mass)
+    messages, successions = {}, {}
+    for stall in (0.05, None):
+        options = FppScaOptions(stall_decrease=stall, on_infeasible="return")
+        plan = FppScaPlanner(options).solve(h)
+        assert not plan.stats.feasible
+        successions[stall] = plan.stats.qp_solves
+        messages[stall] = plan.stats.extra["message"]
+        assert plan.stats.extra["stalled"] == (stall is not None)
+    assert successions[0.05] == 3 < successions[None] == FppScaOptions().max_successions
+    assert "stalled" in messages[0.05] and "stalled" not in messages[None]
+    # The same verdict either way: both plans leave step 1 unbalanced.
+    with pytest.raises(InfeasibleError, match="steps \\[1"):
+        FppScaPlanner().solve(h)
+    with pytest.raises(InputError, match="stall_decrease"):
+        FppScaOptions(stall_decrease=1.5)
