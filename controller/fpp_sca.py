@@ -150,7 +150,7 @@ class FppScaPlanner:
             if len(j2_hist) >= 2 and slack_hist[-1] <= limit \
                     and abs(j2_hist[-1] - j2_hist[-2]) <= o.relative_tolerance * abs(j2_hist[-1]):
                 break
-            if o.stall_decrease is not None and len(slack_hist) >= 3 \
+            if o.stall_decrease > 0.0 and len(slack_hist) >= 3 \
                     and slack_hist[-1] > o.stall_factor * limit \
                     and slack_hist[-1] >= (1.0 - o.stall_decrease) * slack_hist[-2]:
                 stalled = True

@@ -50,7 +50,7 @@ class FppScaOptions:
         stall_decrease: From the third succession on, stop when the largest slack is above
             ``stall_factor`` times the slack tolerance and fell by less than this fraction
             in the last succession: the plan stays infeasible, judged as such without the
-            remaining successions (``None``: never). Over the closed-loop runs of `walk`,
+            remaining successions (0: never). Over the closed-loop runs of `walk`,
             `walk-hand`, `stairs-hand` and `jump` every tick stopped so would still have
             been infeasible after 5 successions (48 of 49 infeasible ticks stopped).
         stall_factor: See ``stall_decrease``.
@@ -71,19 +71,18 @@ class FppScaOptions:
     min_clearance: float | None = 0.1
     clarabel_settings: Mapping[str, Any] | None = None
     on_infeasible: str = "raise"
-    stall_decrease: float | None = 0.05
+    stall_decrease: float = 0.05
     stall_factor: float = 2.0
 
     def __post_init__(self) -> None:
         for name in ("q_tracking", "slack_weight", "relative_tolerance", "balance_tolerance"):
             _positive(name, getattr(self, name))
         _positive("stall_factor", self.stall_factor)
-        if self.stall_decrease is not None and not (
-                isinstance(self.stall_decrease, int | float)
+        if not (isinstance(self.stall_decrease, int | float)
                 and not isinstance(self.stall_decrease, bool)
                 and 0.0 <= self.stall_decrease < 1.0):
-            raise InputError(f"fpp-sca option 'stall_decrease' must be a number in [0, 1) "
-                             f"or none, got {self.stall_decrease!r}")
+            raise InputError(f"fpp-sca option 'stall_decrease' must be a number in [0, 1), "
+                             f"got {self.stall_decrease!r}")
         for name in ("q_jerk", "terminal_weight"):
             _positive(name, getattr(self, name), allow_zero=True)
         if self.slack_tolerance is not None:

@@ -212,16 +212,17 @@ def test_a_stalled_slack_stops_the_successions_early() -> None:
     # The CoM 12 cm behind the feet at rest: no plan balances its first step.
     h = sub_horizon(sc, 0.0, 16, np.array([-0.12, 0.0, 0.6]), np.zeros(3),
                     sc.com_final_position, None, sc.mass)
-    messages, successions = {}, {}
-    for stall in (0.05, None):
+    messages: dict[float, str] = {}
+    successions: dict[float, int] = {}
+    for stall in (0.05, 0.0):
         options = FppScaOptions(stall_decrease=stall, on_infeasible="return")
         plan = FppScaPlanner(options).solve(h)
         assert not plan.stats.feasible
         successions[stall] = plan.stats.qp_solves
         messages[stall] = plan.stats.extra["message"]
-        assert plan.stats.extra["stalled"] == (stall is not None)
-    assert successions[0.05] == 3 < successions[None] == FppScaOptions().max_successions
-    assert "stalled" in messages[0.05] and "stalled" not in messages[None]
+        assert plan.stats.extra["stalled"] == (stall > 0.0)
+    assert successions[0.05] == 3 < successions[0.0] == FppScaOptions().max_successions
+    assert "stalled" in messages[0.05] and "stalled" not in messages[0.0]
     # The same verdict either way: both plans leave step 1 unbalanced.
     with pytest.raises(InfeasibleError, match="steps \\[1"):
         FppScaPlanner().solve(h)
