@@ -33,7 +33,7 @@ import numpy as np
 
 from mcwalk.controller.contact_plan import FloatArray
 from mcwalk.controller.horizon import Horizon
-from mcwalk.controller.nnls import nnls3
+from mcwalk.controller.nnls import force_bounds, nnls3
 from mcwalk.controller.plan import Plan, SolveStats, WarmStart
 from mcwalk.errors import InputError
 
@@ -122,14 +122,7 @@ def alpha_step(horizon: Horizon, com: FloatArray) -> tuple[FloatArray, FloatArra
     acc = accelerations(com, horizon.com_velocity, horizon.dt)
     w = (horizon.contacts.points[:k] - com[:k, None, :]).transpose(0, 2, 1)  # (K, 3, N)
     b = horizon.mass * (horizon.gravity - acc)
-    upper = None
-    max_force = horizon.contacts.max_force
-    if max_force.min(initial=np.inf) < np.inf:
-        # A limb's force bound |f_j| = alpha_j |c_j - x| <= F_j is a bound on alpha_j.
-        dist = np.linalg.norm(w, axis=1)  # (K, N)
-        upper = np.where(np.isfinite(max_force)[None, :],
-                         max_force[None, :] / np.maximum(dist, 1e-9), np.inf)
-    sol = nnls3(w, b, horizon.contacts.active[:k], upper)
+    sol = nnls3(w, b, horizon.contacts.active[:k], force_bounds(w, horizon.contacts.max_force))
     alpha = np.zeros((k + 1, horizon.contacts.num_points))
     alpha[:k] = sol.x
     return alpha, sol.residual

@@ -19,8 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import nnls
 
+from mcwalk.controller.cone_facets import enumerate_facets
 from mcwalk.controller.contact_plan import BoolArray, FloatArray
-from mcwalk.controller.nnls import nnls3
+from mcwalk.controller.nnls import force_bounds, nnls3
 
 
 @dataclass(frozen=True)
@@ -95,7 +96,7 @@ def check_balance(
 
 def least_contact_force(com: FloatArray, com_acc: FloatArray, others: FloatArray,
                         point: FloatArray, mass: float, gravity: FloatArray,
-                        tolerance: float = 1e-9, normal: FloatArray | None = None) -> float:
+                        tolerance: float = 1e-9) -> float:
     """The least force a point contact must give for an instant to be balanced, in [N].
 
     Where more than 3 contact points are active the multipliers of (5) are not unique, and
@@ -114,14 +115,11 @@ def least_contact_force(com: FloatArray, com_acc: FloatArray, others: FloatArray
         mass: ``M``, in [kg].
         gravity: ``g``, in [m/s^2], shape (3,).
         tolerance: Relative slack of the facet inequalities.
-        normal: A unit surface normal: return the force's component along it instead.
 
     Returns:
-        ``beta`` (or its normal component), NaN when no force of that contact balances the
-        instant (or the other contacts span no 3-D cone).
+        ``beta``, NaN when no force of that contact balances the instant (or the other
+        contacts span no 3-D cone).
     """
-    from mcwalk.controller.cone_facets import enumerate_facets
-
     x = np.asarray(com, dtype=float)
     push = mass * (np.asarray(gravity, dtype=float) - np.asarray(com_acc, dtype=float))
     to_point = np.asarray(point, dtype=float) - x
@@ -144,10 +142,30 @@ def least_contact_force(com: FloatArray, com_acc: FloatArray, others: FloatArray
         return float("nan")
     least = max(0.0, float(np.max(ny[low] / nu[low], initial=0.0)))
     most = float(np.min((ny[high] + scale) / nu[high], initial=np.inf))
-    if least > most * (1 + tolerance) + scale:
-        return float("nan")
-    # The force on the robot is beta (x - c) / |x - c| = -beta u.
-    return least if normal is None else -least * float(u @ np.asarray(normal, dtype=float))
+    return least if least <= most * (1 + tolerance) + scale else float("nan")
+
+
+def needed_contact_force(com: FloatArray, com_acc: FloatArray, points: FloatArray,
+                         active: BoolArray, own: BoolArray, mass: float,
+                         gravity: FloatArray) -> FloatArray:
+    """:func:`least_contact_force` of a point contact as the force on the robot, in [N].
+
+    Args:
+        com: The CoM ``x``, in [m], shape (3,).
+        com_acc: Its acceleration, in [m/s^2], shape (3,).
+        points: Every contact point at that instant, in [m], shape (N, 3).
+        active: Which points are active, shape (N,).
+        own: Which point is the contact's (one), shape (N,).
+        mass: ``M``, in [kg].
+        gravity: ``g``, in [m/s^2], shape (3,).
+
+    Returns:
+        ``beta (x - c) / |x - c|``, shape (3,) (NaN where no force balances the instant).
+    """
+    point = points[own][0]
+    beta = least_contact_force(com, com_acc, points[active & ~own], point, mass, gravity)
+    to_com = np.asarray(com, dtype=float) - point
+    return np.asarray(beta * to_com / max(float(np.linalg.norm(to_com)), 1e-12))
 
 
 def _check_bounded(com: FloatArray, com_acc: FloatArray, points: FloatArray,
@@ -155,9 +173,7 @@ def _check_bounded(com: FloatArray, com_acc: FloatArray, points: FloatArray,
                    max_force: FloatArray) -> BalanceCheck:
     """:func:`check_balance` with force bounds, as one batch of bounded NNLS."""
     w = (points - com[:, None, :]).transpose(0, 2, 1)  # (T, 3, N)
-    dist = np.maximum(np.linalg.norm(w, axis=1), 1e-12)
-    upper = np.where(np.isfinite(max_force)[None, :], max_force[None, :] / dist, np.inf)
-    sol = nnls3(w, mass * (np.asarray(gravity) - com_acc), active, upper)
+    sol = nnls3(w, mass * (np.asarray(gravity) - com_acc), active, force_bounds(w, max_force))
     return BalanceCheck(alpha=sol.x, residual=sol.residual,
                         weight=float(mass * np.linalg.norm(gravity)))
 

@@ -105,6 +105,9 @@ class SuccessionProblem:
         num_steps: ``K``.
         num_facets: ``F``, the number of balance constraints (and slacks).
         constant: Constant term of the objective.
+        key: What must match for Clarabel to update values instead of rebuilding: the
+            constraint matrix's COO indices (see :class:`CscPattern`), the objective's
+            diagonal pattern and the cone counts, from :func:`build_succession`.
     """
 
     P: sp.csc_matrix
@@ -115,20 +118,7 @@ class SuccessionProblem:
     num_steps: int
     num_facets: int
     constant: float
-
-    key: tuple[Any, ...] | None = None
-
-    def pattern_key(self) -> tuple[Any, ...]:
-        """What must match for Clarabel to update values instead of rebuilding.
-
-        :func:`build_succession` sets it from the pattern it assembled (see
-        :class:`CscPattern`); a problem built otherwise gets it from its arrays.
-        """
-        if self.key is not None:
-            return self.key
-        return (self.P.shape, self.A.shape, self.P.indptr.tobytes(),
-                self.P.indices.tobytes(), self.A.indptr.tobytes(), self.A.indices.tobytes(),
-                tuple(repr(c) for c in self.cones))
+    key: tuple[Any, ...]
 
 
 class CscPattern:

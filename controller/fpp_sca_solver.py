@@ -86,7 +86,7 @@ class ClarabelWorkspace:
             raise SolverError("clarabel", "invalid input", "non-finite problem data",
                               problem=problem)
         start = time.perf_counter()
-        key = problem.pattern_key()
+        key = problem.key
         rebuilt = True
         if self._solver is not None and key == self._key and \
                 self._solver.is_data_update_allowed():

@@ -213,3 +213,22 @@ def nnls3(w: FloatArray, b: FloatArray, mask: BoolArray,
             raise ValueError("nnls3: at most 6 bounded columns per problem")
     _solve_all(w, b, mask, ub, x, size, residual)
     return BatchedNnlsResult(x=x, residual=residual, support_size=size)
+
+
+def force_bounds(w: FloatArray, max_force: FloatArray) -> FloatArray | None:
+    """The multipliers' upper bounds from the contacts' force bounds, for :func:`nnls3`.
+
+    A limb's bound ``|f_j| = alpha_j |c_j - x| <= F_j`` is ``alpha_j <= F_j / |c_j - x|``.
+
+    Args:
+        w: Matrices ``W_t`` (columns ``c_j - x``), shape (T, 3, N).
+        max_force: Per column, ``F_j`` in [N] (inf: none), shape (N,).
+
+    Returns:
+        The bounds, shape (T, N) (inf where unbounded), or ``None`` when no column is.
+    """
+    if max_force.min(initial=np.inf) == np.inf:
+        return None
+    dist = np.linalg.norm(w, axis=1)  # (T, N)
+    return np.where(np.isfinite(max_force)[None, :],
+                    max_force[None, :] / np.maximum(dist, 1e-9), np.inf)

@@ -16,7 +16,7 @@ from mcwalk.controller.balance import (
     BalanceCheck,
     check_balance,
     friction_cone_margin,
-    least_contact_force,
+    needed_contact_force,
     projected_zmp,
 )
 from mcwalk.controller.contact_plan import FloatArray
@@ -88,7 +88,7 @@ def hand_forces(report: PlanReport) -> dict[str, dict[str, float]]:
 
     ``planned``: from the plan's multipliers (AQP's alpha-step, else the oracle's NNLS);
     ``needed``: the least force with which the planned instant is balanced
-    (:func:`~mcwalk.controller.balance.least_contact_force`). With 5 or more active
+    (:func:`~mcwalk.controller.balance.needed_contact_force`). With 5 or more active
     points the multipliers are not unique, so the two differ. ``max_force_n`` is the
     contact's bound (inf, ``null`` in JSON, when it has none).
     """
@@ -109,11 +109,10 @@ def hand_forces(report: PlanReport) -> dict[str, dict[str, float]]:
         for k in steps:
             planned.append(float(alpha[k, col] * (p.com[k] - c.points[k, col])
                                  @ c.normals[k, col]))
-            others = c.points[k][c.active[k] & (np.arange(c.num_points) != col)]
-            needed.append(least_contact_force(p.com[k], p.com_acc[k], others,
-                                              c.points[k, col], report.horizon.mass,
-                                              report.horizon.gravity,
-                                              normal=c.normals[k, col]))
+            force = needed_contact_force(p.com[k], p.com_acc[k], c.points[k], c.active[k],
+                                         np.arange(c.num_points) == col, report.horizon.mass,
+                                         report.horizon.gravity)
+            needed.append(float(force @ c.normals[k, col]))
         finite = [v for v in needed if np.isfinite(v)]
         out[name] = {"planned_mean_n": float(np.mean(planned)),
                      "planned_max_n": float(np.max(planned)),

@@ -174,6 +174,7 @@ class PinocchioTwin:
         """:meth:`centroidal_state` of a MuJoCo state."""
         return self.centroidal_state(q_from_mujoco(qpos), v_from_mujoco(qpos, qvel))
 
+
 def load_twin(variant: str | None = None) -> PinocchioTwin:
     """The twin of the generated robot MJCF (built first if needed).
 

@@ -19,7 +19,7 @@ from typing import Any, Protocol
 import mujoco
 import numpy as np
 
-from mcwalk.controller.balance import least_contact_force
+from mcwalk.controller.balance import needed_contact_force
 from mcwalk.controller.contact_plan import Contact, rotation_from_normal
 from mcwalk.controller.limb_motion import LimbMotion, LimbTarget, smoothstep
 from mcwalk.controller.mpc import MpcOptions, MpcUpdate, RecedingHorizonMpc
@@ -648,9 +648,8 @@ class ClosedLoop:
     def needed_contact_force(self, plan: Plan, k: int, contact: int) -> np.ndarray:
         """The least force of point contact ``contact`` balancing ``plan``'s instant ``k``.
 
-        The force on the robot, in world [N], shape (3,): along ``x - c`` with the size of
-        :func:`~mcwalk.controller.balance.least_contact_force` (NaN where no force of that
-        contact balances the instant). Kept for the plan in use; the recorder reads it too.
+        :func:`~mcwalk.controller.balance.needed_contact_force`, in world [N], shape (3,).
+        Kept for the plan in use; the recorder reads it too.
         """
         if self._needed_plan is not plan:  # a new plan: its instants are other ones
             self._needed_plan, self._needed_cache = plan, {}
@@ -658,14 +657,10 @@ class ClosedLoop:
         cache = self._needed_cache
         if key not in cache:
             samples = self.scenario.contact_plan.sample(plan.times[k:k + 1])
-            own = samples.contact_of_point == contact
-            active = samples.active[0]
-            point = samples.points[0, own][0]
-            beta = least_contact_force(
-                plan.com[k], plan.com_acc[k], samples.points[0, active & ~own], point,
-                self.mass, np.asarray(self.scenario.gravity, dtype=float))
-            to_com = plan.com[k] - point
-            cache[key] = beta * to_com / max(float(np.linalg.norm(to_com)), 1e-12)
+            cache[key] = needed_contact_force(
+                plan.com[k], plan.com_acc[k], samples.points[0], samples.active[0],
+                samples.contact_of_point == contact, self.mass,
+                np.asarray(self.scenario.gravity, dtype=float))
         return cache[key]
 
     def _accumulate(self) -> None:

@@ -292,6 +292,8 @@ class Recorder:
         """
         planned = np.asarray(planned_forces, dtype=float).reshape(-1, 3)
         measured = np.asarray(measured_forces, dtype=float).reshape(-1, 3)
+        needed = (None if needed_forces is None
+                  else np.asarray(needed_forces, dtype=float).reshape(-1, 3))
         if not len(names) == planned.shape[0] == measured.shape[0]:
             raise ValueError("contacts: names, planned_forces, measured_forces differ in size")
         entries: list[dict[str, Any]] = []
@@ -303,10 +305,8 @@ class Recorder:
                 entry["position"] = _vec3(np.asarray(positions, dtype=float).reshape(-1, 3)[i])
             if polygons is not None:
                 entry["polygon"] = np.asarray(polygons[i], dtype=float).tolist()
-            if needed_forces is not None:
-                needed = np.asarray(needed_forces, dtype=float).reshape(-1, 3)[i]
-                if np.isfinite(needed).all():
-                    entry["needed_force"] = _vec3(needed)
+            if needed is not None and np.isfinite(needed[i]).all():
+                entry["needed_force"] = _vec3(needed[i])
             entries.append(entry)
         self._log_json(topics.CONTACTS, t, {"contacts": entries})
 

@@ -8,7 +8,11 @@ import numpy as np
 import pytest
 
 from mcwalk.controller.aqp import AqpPlanner
-from mcwalk.controller.balance import check_balance, least_contact_force
+from mcwalk.controller.balance import (
+    check_balance,
+    least_contact_force,
+    needed_contact_force,
+)
 from mcwalk.controller.fpp_sca import FppScaOptions, FppScaPlanner
 from mcwalk.controller.fpp_sca_balance import (
     horizon_facets,
@@ -182,8 +186,10 @@ def test_least_contact_force_is_nan_where_nothing_balances_and_zero_where_unneed
     # Its component along the wall's normal (+y): the force on the robot points from the
     # hand to the CoM.
     com = np.array([0.0, -0.2, 0.6])
-    along = least_contact_force(com, np.zeros(3), feet, hand, 30.0, G,
-                                normal=np.array([0.0, 1.0, 0.0]))
+    points = np.vstack([feet, hand])
+    own = np.arange(5) == 4
+    along = float(needed_contact_force(com, np.zeros(3), points, np.ones(5, dtype=bool), own,
+                                       30.0, G) @ np.array([0.0, 1.0, 0.0]))
     unit = (com - hand) / np.linalg.norm(com - hand)
     assert along == pytest.approx(beside * unit[1]) and along > 0.0
     # ... but not on the other side: pushing away from the hand only makes it worse.
