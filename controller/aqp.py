@@ -153,6 +153,11 @@ class AqpPlanner:
         # cache) rather than inside the first timed solve.
         nnls3(np.ones((1, 3, 1)), np.ones((1, 3)), np.ones((1, 1), dtype=bool))
 
+    @property
+    def solver_time_s(self) -> float:
+        """Wall time spent so far in OSQP (the x-steps' set-ups, updates and solves), [s]."""
+        return float(sum(x.time_s for x in self._xsteps.values()))
+
     def solve(self, horizon: Horizon, warm_start: WarmStart | None = None) -> Plan:
         """Plan the CoM over ``horizon`` (see the module docstring).
 

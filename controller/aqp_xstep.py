@@ -24,6 +24,7 @@ the reach bound on ``z_i`` (K+1, free where no contact is active).
 
 from __future__ import annotations
 
+import time
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -78,6 +79,8 @@ class XStep:
         self._infinity = np.inf
         self._dt: float | None = None
         self._warm: tuple[FloatArray, FloatArray] | None = None
+        #: Wall time spent in OSQP (set-up or data update, and solve), in [s].
+        self.time_s = 0.0
 
     def _constraint_matrix(self, dt: float) -> sp.csc_matrix:
         """The rows listed in the module docstring, built as COO triplets (one pass)."""
@@ -158,6 +161,7 @@ class XStep:
         p_data, q = self._objective(horizon, alpha)
         if not (np.isfinite(p_data).all() and np.isfinite(q).all()):
             raise SolverError("osqp", "non-finite input", "x-step objective is not finite")
+        start = time.perf_counter()
         if self._solver is None or self._setup_needed:
             rows = np.concatenate([self._band_rows + c * n1 for c in range(3)])
             cols = np.concatenate([self._band_cols + c * n1 for c in range(3)])
@@ -202,6 +206,7 @@ class XStep:
             self._ext.warm_start(guess, None)
             self._ext.solve()
             info, x_out = self._ext.info, self._ext.solution.x
+        self.time_s += time.perf_counter() - start
         status = int(info.status_val)
         if status not in _ACCEPTED:
             raise SolverError("osqp", str(info.status), "AQP x-step", problem=horizon,

@@ -78,6 +78,11 @@ class FppScaPlanner:
         # Numba's cache) rather than inside the first timed solve.
         facet_pairs_batch(np.array([[[1.0, 0.0, -1.0], [0.0, 1.0, -1.0], [-1.0, 0.0, -1.0]]]))
 
+    @property
+    def solver_time_s(self) -> float:
+        """Wall time spent so far in Clarabel (set-ups, data updates, solves), in [s]."""
+        return self._workspace.time_s
+
     def _weights(self) -> ProblemWeights:
         o = self.options
         return ProblemWeights(q_tracking=o.q_tracking, q_jerk=o.q_jerk,

@@ -155,12 +155,32 @@ def split_psd(quad: FloatArray) -> tuple[FloatArray, FloatArray]:
         ``L`` with ``A+ = L L^T`` (shape (F, 6, 2), the two largest eigenvalues), and
         ``A-`` (shape (F, 6, 6), from the two smallest). The factor keeps a fixed shape
         so that the solver's sparsity pattern does not depend on the data.
+
+    ``A`` depends on the facet's edge ``c_b - c_a`` only, and the feet stay where they are
+    over many steps and ticks: the few distinct matrices (bit for bit) are decomposed once
+    and kept (:data:`_SPLITS`), which gives the same result as decomposing every copy.
     """
-    values, vectors = np.linalg.eigh(quad)
-    factor = vectors[:, :, -2:] * np.sqrt(np.maximum(values[:, None, -2:], 0.0))
-    neg = np.minimum(values[:, :2], 0.0)
-    minus = np.einsum("fik,fk,fjk->fij", vectors[:, :, :2], neg, vectors[:, :, :2])
-    return factor, minus
+    num = quad.shape[0]
+    rows = np.ascontiguousarray(quad).reshape(num, -1)
+    keys = [row.tobytes() for row in rows]
+    new = [i for i, key in enumerate(keys) if key not in _SPLITS]
+    if new:
+        if len(_SPLITS) + len(new) > _SPLIT_CACHE_SIZE:
+            _SPLITS.clear()
+        values, vectors = np.linalg.eigh(quad[new])
+        factors = vectors[:, :, -2:] * np.sqrt(np.maximum(values[:, None, -2:], 0.0))
+        neg = np.minimum(values[:, :2], 0.0)
+        minus = np.einsum("fik,fk,fjk->fij", vectors[:, :, :2], neg, vectors[:, :, :2])
+        for j, i in enumerate(new):
+            _SPLITS[keys[i]] = (factors[j], minus[j])
+    pairs = [_SPLITS[key] for key in keys]
+    return (np.array([p[0] for p in pairs]).reshape(num, 6, 2),
+            np.array([p[1] for p in pairs]).reshape(num, 6, 6))
+
+
+#: :func:`split_psd`'s decompositions, by the matrix's bytes.
+_SPLITS: dict[bytes, tuple[FloatArray, FloatArray]] = {}
+_SPLIT_CACHE_SIZE = 4096
 
 
 def restrict(forms: QuadraticForms, around: FloatArray, scale: FloatArray) -> Restriction:

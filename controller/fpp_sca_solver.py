@@ -61,6 +61,8 @@ class ClarabelWorkspace:
         self._settings = dict(settings or {})
         self._solver: Any = None
         self._key: tuple[Any, ...] | None = None
+        #: Wall time spent in Clarabel (set-up or data update, and solve), in [s].
+        self.time_s = 0.0
 
     def _make_settings(self) -> Any:
         settings = clarabel.DefaultSettings()
@@ -98,6 +100,7 @@ class ClarabelWorkspace:
             self._key = key
         setup_ms = 1e3 * (time.perf_counter() - start)
         result = self._solver.solve()
+        self.time_s += time.perf_counter() - start
         status = str(result.status)
         x = np.asarray(result.x, dtype=float)
         if status not in ACCEPTED_STATUSES or not np.isfinite(x).all():

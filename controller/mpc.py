@@ -244,6 +244,13 @@ class RecedingHorizonMpc:
         self._hold_plan = (None if self.options.hold_sole_size is None
                            else _resized(scenario.contact_plan, self.options.hold_sole_size))
 
+    @property
+    def solver_time_s(self) -> float:
+        """Wall time spent so far inside the planners' solvers (OSQP, Clarabel), in [s]."""
+        planners = [self.planner] + ([self.hold_planner] if self.hold_planner is not None
+                                     and self.hold_planner is not self.planner else [])
+        return float(sum(getattr(p, "solver_time_s", 0.0) for p in planners))
+
     def terminal_target(self, t_end: float) -> FloatArray:
         """The derived ``x_f`` at ``t_end`` (see the module docstring), in [m]."""
         if t_end >= self.scenario.duration - 1e-9 or self.guide is None:

@@ -22,6 +22,11 @@ class Planner(Protocol):
 
     name: str
 
+    @property
+    def solver_time_s(self) -> float:
+        """Wall time spent so far inside the third-party solver (OSQP, Clarabel), in [s]."""
+        ...
+
     def solve(self, horizon: Horizon, warm_start: WarmStart | None = None) -> Plan:
         """Plan the CoM over ``horizon``.
 

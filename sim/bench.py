@@ -134,7 +134,11 @@ def bench_loop(repeats: int = 1, progress: bool = True) -> dict[str, Any]:
     solver set-up), then ``repeats`` pairs of runs in this process, alternately without and
     with a :class:`~mcwalk.sim.run_recording.RunRecorder` (to a temporary file). Reported:
     the wall time of the loop and its split (physics, IK, MPC, other) and the realtime
-    factor (medians of the unrecorded runs); the recording overhead
+    factor (medians of the unrecorded runs); the MPC's time inside its solvers (OSQP,
+    Clarabel: ``mpc_solver_s``) and the realtime factor the loop would reach if that were
+    all the MPC cost (``realtime_factor_solver_only``: the MPC's Python work removed, the
+    rest of the loop as measured), a bound on what tuning our code can give; the
+    recording overhead
     ``(wall with recorder - wall without) / wall without`` (medians); and the recorder's own
     time measured inside the recorded runs, as a fraction of their unrecorded wall time
     (the same quantity, less exposed to run-to-run noise). Runs that fall are reported as
@@ -172,12 +176,19 @@ def bench_loop(repeats: int = 1, progress: bool = True) -> dict[str, Any]:
                 first = plain[0]["summary"]
                 split = {k: float(np.median([p["summary"]["wall_split_s"][k] for p in plain]))
                          for k in first["wall_split_s"]}
+                solver = float(np.median([p["summary"]["mpc_solver_s"] for p in plain]))
+                # The wall time without the MPC's own (Python) work: what the loop would
+                # take if only the solvers' time remained of the MPC.
+                floor = wall - max(split["mpc"] - solver, 0.0)
                 out["runs"][f"{name}/{planner}"] = {
                     "scenario": name, "planner": planner,
                     "fell": first["fell"], "fall_reason": first["fall_reason"],
                     "sim_time_s": first["sim_time_s"], "mpc_failures": first["mpc_failures"],
                     "wall_time_s": wall, "wall_split_s": split,
                     "realtime_factor": first["sim_time_s"] / wall if wall > 0 else 0.0,
+                    "mpc_solver_s": solver,
+                    "realtime_factor_solver_only": (first["sim_time_s"] / floor
+                                                    if floor > 0 else 0.0),
                     "wall_time_recorded_s": wall_rec,
                     "recording_overhead": (wall_rec - wall) / wall if wall > 0 else 0.0,
                     "recorder_time_s": rec_s,

@@ -89,6 +89,8 @@ class RunMetrics:
     physics_s: float = 0.0
     ik_s: float = 0.0
     mpc_s: float = 0.0
+    #: The part of ``mpc_s`` spent inside the planners' solvers (OSQP, Clarabel).
+    mpc_solver_s: float = 0.0
     max_dldt: float = 0.0
     peak_torque_ratio: float = 0.0
     peak_velocity_ratio: float = 0.0
@@ -586,8 +588,10 @@ class ClosedLoop:
         if self.options.height_from_plan and self.mpc.plan is not None and not landed:
             ref = self.mpc.reference(self.t)
             position[2], velocity[2] = ref.position[2], ref.velocity[2]
+        solver_before = self.mpc.solver_time_s
         update = self.mpc.update(self.t, position, velocity)
         self.metrics.mpc_s += time.perf_counter() - start
+        self.metrics.mpc_solver_s += self.mpc.solver_time_s - solver_before
         self.metrics.mpc_ms.append(update.solve_ms)
         self.last_update = update
         return update
@@ -795,4 +799,7 @@ class ClosedLoop:
                            for name, rows in m.hand_force.items() if rows},
             "wall_split_s": {"physics": m.physics_s, "ik": m.ik_s, "mpc": m.mpc_s,
                              "other": max(wall_time_s - m.physics_s - m.ik_s - m.mpc_s, 0.0)},
+            # The part of wall_split_s["mpc"] spent inside OSQP or Clarabel (their set-ups,
+            # data updates and solves); the rest of the MPC's time is ours, in Python.
+            "mpc_solver_s": m.mpc_solver_s,
         }

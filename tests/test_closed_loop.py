@@ -94,6 +94,16 @@ def test_walk_fpp_sca_does_not_fall() -> None:
     assert s["mpc_updates"] == 55
 
 
+@pytest.mark.parametrize("planner", ["aqp", "fpp-sca"])
+def test_the_solvers_time_is_a_part_of_the_mpcs(planner: str) -> None:
+    # OSQP's or Clarabel's time, counted around their calls only, is inside the MPC's
+    # time (measured around whole updates) and is not all of it: the planners' own
+    # work (facets, restrictions, the oracle, the alpha-steps) takes the rest.
+    s = _run("walk", planner)
+    mpc = s["wall_split_s"]["mpc"]
+    assert 0.0 < s["mpc_solver_s"] < mpc
+
+
 def test_settle_offset_follows_the_gap_between_ik_and_measured_com_within_its_bound() -> None:
     from types import SimpleNamespace
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.optimize import nnls
 
+from mcwalk.controller import fpp_sca_balance
 from mcwalk.controller.cone_facets import (
     balance_generators,
     enumerate_facets,
@@ -18,6 +19,7 @@ from mcwalk.controller.fpp_sca_balance import (
     quadratic_forms,
     restrict,
     restriction_value,
+    split_psd,
     triple_products,
 )
 from mcwalk.controller.horizon import full_horizon
@@ -215,3 +217,36 @@ def test_restricted_set_lies_inside_the_true_constraint(name: str, step: int,
         true_only += int((true & ~restricted).sum())
     # Both the restricted set and the part of the true set it leaves out were sampled.
     assert inside_restricted > 1000 and true_only > 10
+
+
+def test_split_psd_gives_each_matrix_its_own_decomposition_bit_for_bit(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # The decompositions are kept by the matrix's bytes: repeated edges, a cache hit, a
+    # cache cleared when full, all give what decomposing every matrix alone gives.
+    def alone(quad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        values, vectors = np.linalg.eigh(quad)
+        factor = vectors[:, :, -2:] * np.sqrt(np.maximum(values[:, None, -2:], 0.0))
+        minus = np.einsum("fik,fk,fjk->fij", vectors[:, :, :2],
+                          np.minimum(values[:, :2], 0.0), vectors[:, :, :2])
+        return factor, minus
+
+    rng = np.random.default_rng(3)
+    points = rng.normal(size=(5, 3))
+    first = rng.integers(0, 5, 40)
+    second = (first + 1 + rng.integers(0, 4, 40)) % 5
+    quad = quadratic_forms(points[first], points[second], np.array([0.0, 0.0, -9.81])).quad
+    factor, minus = alone(quad)
+    monkeypatch.setattr(fpp_sca_balance, "_SPLITS", {})
+    for _ in range(2):  # decomposed, then from the cache
+        got_factor, got_minus = split_psd(quad)
+        assert np.array_equal(got_factor, factor) and np.array_equal(got_minus, minus)
+    distinct = len(fpp_sca_balance._SPLITS)
+    assert distinct < quad.shape[0]  # the repeated edges were decomposed once
+    monkeypatch.setattr(fpp_sca_balance, "_SPLIT_CACHE_SIZE", distinct + 1)
+    other = quad[::-1] * 2.0
+    got_factor, got_minus = split_psd(other)  # new matrices: the cache is cleared first
+    assert len(fpp_sca_balance._SPLITS) == distinct
+    other_factor, other_minus = alone(other)
+    assert np.array_equal(got_factor, other_factor) and np.array_equal(got_minus, other_minus)
+    # A+ + A- is the matrix itself.
+    assert np.allclose(factor @ factor.transpose(0, 2, 1) + minus, quad, atol=1e-12)

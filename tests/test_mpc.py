@@ -257,3 +257,23 @@ def test_sample_plan_equals_its_vector_statement_to_the_last_bit(with_jerk: bool
         for value, expected in zip((got.position, got.velocity, got.acceleration), want,
                                    strict=True):
             np.testing.assert_array_equal(value, expected)
+
+
+@pytest.mark.parametrize("name", ["aqp", "fpp-sca"])
+def test_the_solver_time_grows_with_each_solve_and_the_mpc_sums_its_planners(
+        name: str) -> None:
+    sc = load_scenario("walk")
+    planner, hold = make_planner(name), make_planner(name)
+    assert planner.solver_time_s == 0.0
+    horizon = full_horizon(sc)
+    planner.solve(horizon)
+    first = planner.solver_time_s
+    assert first > 0.0
+    planner.solve(horizon)
+    assert planner.solver_time_s > first
+    hold.solve(horizon)
+    mpc = RecedingHorizonMpc(sc, planner, sc.mass or 0.0, hold_planner=hold)
+    assert mpc.solver_time_s == pytest.approx(planner.solver_time_s + hold.solver_time_s)
+    # One planner for both roles is counted once.
+    assert RecedingHorizonMpc(sc, planner, sc.mass or 0.0, hold_planner=planner
+                              ).solver_time_s == planner.solver_time_s
