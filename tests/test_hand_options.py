@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mcwalk.controller.scenario import load_run_scenario
-from mcwalk.controller.wbik import IkOptions, WholeBodyIk
+from mcwalk.controller.wbik import IkOptions, IkTargets, WholeBodyIk
 from mcwalk.errors import InputError
 from mcwalk.sim.loop import ClosedLoop, hand_press_offset
 from mcwalk.sim.loop_options import LoopOptions, loop_options_for
@@ -160,24 +160,34 @@ def test_hand_pad_rejects_a_negative_thickness(tmp_path) -> None:
         load_scenario(bad)
 
 
-def test_the_direct_daqp_call_gives_qpsolvers_solution_bit_for_bit() -> None:
+def _mink_rows_as_bounds(g: np.ndarray, h: np.ndarray, nv: int
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """``G dq <= h`` whose every row is one +-1 entry, as ``(lower, upper)`` on ``dq``."""
+    rows, cols = np.nonzero(g)
+    assert np.array_equal(np.bincount(rows, minlength=g.shape[0]), np.ones(g.shape[0]))
+    lower, upper = np.full(nv, -np.inf), np.full(nv, np.inf)
+    for r, c in zip(rows, cols, strict=True):
+        if g[r, c] > 0:
+            upper[c] = min(upper[c], h[r] / g[r, c])
+        else:
+            lower[c] = max(lower[c], h[r] / g[r, c])
+    return lower, upper
+
+
+def _captured_steps(ik: WholeBodyIk, steps: int) -> list:  # type: ignore[type-arg]
+    """The IK problems of a few steps towards a CoM 3-4 cm away (limits and targets vary)."""
     import mink
-    import qpsolvers
 
-    from mcwalk.controller.wbik import IkTargets, _solve_qp
-
-    ik, _ = _ik(IkOptions())
     com = ik.configuration.data.subtree_com[1].copy()
     targets = IkTargets(com=com + np.array([0.03, -0.02, -0.01]))
-    checked = 0
-    solutions: list[np.ndarray] = []
-    for _step in range(5):  # a few steps, so that the limits and the targets vary
-        captured: list[qpsolvers.Problem] = []
-        build = mink.build_ik
+    out = []
+    build = mink.build_ik
+    for _step in range(steps):
+        captured: list = []  # type: ignore[type-arg]
 
         def capture(*args, _build=build, _out=captured, **kwargs):  # type: ignore[no-untyped-def]
             problem = _build(*args, **kwargs)
-            _out.append(problem)
+            _out.append((problem, ik.configuration.q.copy()))
             return problem
 
         mink.build_ik = capture
@@ -185,12 +195,57 @@ def test_the_direct_daqp_call_gives_qpsolvers_solution_bit_for_bit() -> None:
             ik.step(ik.configuration.q.copy(), targets, 0.004)
         finally:
             mink.build_ik = build
-        (problem,) = captured
-        assert problem.A is None and problem.G is not None  # the direct path is taken
-        reference = qpsolvers.solve_problem(problem, solver="daqp").x
-        np.testing.assert_array_equal(_solve_qp(problem, "daqp"), reference)
-        solutions.append(reference)
+        out.extend(captured)
+    return out
+
+
+def test_the_step_bounds_are_minks_configuration_and_velocity_limits() -> None:
+    import mink
+
+    from mcwalk.models import constants as names
+
+    ik, model = _ik(IkOptions(velocity_limit_scale=3.0))
+    scaled = {k: 3.0 * v for k, v in names.VELOCITY_LIMITS.items()}
+    limits = [mink.ConfigurationLimit(model), mink.VelocityLimit(model, scaled)]
+    checked = 0
+    for problem, q in _captured_steps(ik, 5):
+        configuration = mink.Configuration(model, q)
+        rows = [limit.compute_qp_inequalities(configuration, 0.004) for limit in limits]
+        lower, upper = _mink_rows_as_bounds(np.vstack([r.G for r in rows]),
+                                            np.concatenate([r.h for r in rows]), model.nv)
+        np.testing.assert_array_equal(problem.lb, lower)
+        np.testing.assert_array_equal(problem.ub, upper)
         checked += 1
     assert checked == 5
+    assert np.isinf(upper[:6]).all() and np.isfinite(upper[6:]).all()  # the base is free
+
+
+def test_the_bounded_daqp_solve_is_the_solve_with_minks_rows() -> None:
+    import ctypes
+
+    import daqp
+    import qpsolvers
+
+    from mcwalk.controller.wbik import _solve_qp
+
+    ik, model = _ik(IkOptions())
+    solutions: list[np.ndarray] = []
+    for problem, _q in _captured_steps(ik, 5):
+        assert problem.A is None and problem.G is None  # the direct path is taken
+        x = _solve_qp(problem, "daqp")
+        # The same limits as mink's rows [I; -I] (the form of mink's limits), solved by DAQP.
+        finite = np.isfinite(problem.ub)
+        eye = np.eye(model.nv)[finite]
+        g = np.vstack([eye, -eye])
+        h = np.concatenate([problem.ub[finite], -problem.lb[finite]])
+        rows, _, flag, _ = daqp.solve(problem.P, problem.q, g, h, np.full(h.size, -1e30),
+                                      np.zeros(h.size, dtype=ctypes.c_int))
+        assert flag > 0
+        np.testing.assert_allclose(x, rows, rtol=0.0, atol=1e-12)
+        # And through qpsolvers, with the bounds as bounds.
+        reference = qpsolvers.solve_problem(problem, solver="daqp").x
+        np.testing.assert_allclose(x, reference, rtol=0.0, atol=1e-12)
+        solutions.append(x)
+    assert len(solutions) == 5
     # The steps did differ (a constant problem would compare one solve five times).
     assert not np.array_equal(solutions[0], solutions[-1])
