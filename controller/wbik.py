@@ -251,7 +251,7 @@ class WholeBodyIk:
         self.base_task = mink.FrameTask(root, "body", position_cost=1e3, orientation_cost=1e3,
                                         gain=1.0)
         self._limb_kind: dict[str, tuple[bool, float]] = {}
-        self._limb_target: dict[str, tuple[FloatArray, FloatArray, mink.SO3]] = {}
+        self._limb_target: dict[str, tuple[bytes, bytes, mink.SO3]] = {}  # by their bytes
         self._torso_yaw: float | None = None  # the yaw of the torso task's current target
         self.posture_task.set_target(np.array(posture, dtype=float))
         scaled = ({k: v * o.velocity_limit_scale for k, v in velocity_limits.items()}
@@ -264,15 +264,18 @@ class WholeBodyIk:
         A stance foot's target stays the same for many steps, a pressing hand's rotation
         too: the SE3 is not rebuilt for the first, the SO3 not for the second.
         """
+        # Compared by their bytes (a few hundred ns; np.array_equal takes about 5 us): a
+        # value written differently (-0.0 for 0.0) only rebuilds the same target.
+        position, rotation = target.position.tobytes(), target.rotation.tobytes()
         last = self._limb_target.get(name)
         so3 = None
-        if last is not None and np.array_equal(last[1], target.rotation):
-            if np.array_equal(last[0], target.position):
+        if last is not None and last[1] == rotation:
+            if last[0] == position:
                 return
             so3 = last[2]
         if so3 is None:
             so3 = mink.SO3.from_matrix(target.rotation)
-        self._limb_target[name] = (target.position.copy(), target.rotation.copy(), so3)
+        self._limb_target[name] = (position, rotation, so3)
         task.set_target(mink.SE3.from_rotation_and_translation(so3, target.position))
 
     def step(self, qpos_measured: FloatArray, targets: IkTargets, dt: float) -> FloatArray:

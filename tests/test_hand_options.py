@@ -249,3 +249,36 @@ def test_the_bounded_daqp_solve_is_the_solve_with_minks_rows() -> None:
     assert len(solutions) == 5
     # The steps did differ (a constant problem would compare one solve five times).
     assert not np.array_equal(solutions[0], solutions[-1])
+
+
+def test_a_limb_target_is_set_again_only_when_it_changes() -> None:
+    from mcwalk.controller.limb_motion import LimbTarget
+    from mcwalk.models import constants as names
+
+    ik, _ = _ik(IkOptions())
+    site = names.SOLE_SITES[0]
+    task = ik.limb_tasks[site]
+    calls: list[np.ndarray] = []
+    original = task.set_target
+
+    def counting(target):  # type: ignore[no-untyped-def]
+        calls.append(target.translation().copy())
+        original(target)
+
+    task.set_target = counting  # type: ignore[method-assign]
+    data = ik.configuration.data
+    sid = ik.model.site(site).id
+    position = data.site_xpos[sid].copy()
+    rotation = data.site_xmat[sid].reshape(3, 3).copy()
+    com = data.subtree_com[1].copy()
+
+    def step(p: np.ndarray) -> None:
+        limb = LimbTarget(p.copy(), rotation.copy(), True)  # new arrays, as the loop makes
+        ik.step(ik.configuration.q.copy(), IkTargets(com=com, limbs={site: limb}), 0.004)
+
+    step(position)
+    step(position)  # the same values in new arrays: not set again
+    assert len(calls) == 1
+    moved = position + np.array([0.01, 0.0, 0.0])
+    step(moved)
+    assert len(calls) == 2 and np.allclose(calls[-1], moved)
