@@ -264,7 +264,7 @@ class WholeBodyIk:
         A stance foot's target stays the same for many steps, a pressing hand's rotation
         too: the SE3 is not rebuilt for the first, the SO3 not for the second.
         """
-        # Compared by their bytes (a few hundred ns; np.array_equal takes about 5 us): a
+        # Compared by their bytes (0.3 us; np.array_equal takes 4 us here): a
         # value written differently (-0.0 for 0.0) only rebuilds the same target.
         position, rotation = target.position.tobytes(), target.rotation.tobytes()
         last = self._limb_target.get(name)
