@@ -118,7 +118,7 @@ class _StepBounds:
     bounds, with ``h`` computed as mink does: ``gain * (q_max - q)`` and ``gain * (q -
     q_min)`` from ``mj_differentiatePos``, and ``dt * v_max``. DAQP treats bounds apart
     from general constraints: a solve takes about 38 instead of 67 us here, with the same
-    solution to 1e-13 (tested), and the 124 rows are not built at each step.
+    solution to 1e-12 (tested), and the 124 rows are not built at each step.
 
     Args:
         model: The MuJoCo model (hinge and slide joints limited; no ball joint).
@@ -169,7 +169,7 @@ def _solve_qp(problem: qpsolvers.Problem, solver: str) -> FloatArray | None:
 
     DAQP is called directly when the problem has bounds and no other constraint (the IK's
     joint limits, :class:`_StepBounds`): qpsolvers' wrapper costs 17 us of a solve here,
-    and gives the same solution bit for bit (tested). Other solvers go through qpsolvers.
+    and gives the same solution to 1e-12 (tested). Other solvers go through qpsolvers.
     """
     if solver == "daqp" and problem.A is None and problem.G is None \
             and problem.lb is not None and problem.ub is not None:
