@@ -313,18 +313,36 @@ def build_static_rows(horizon: Horizon, weights: ProblemWeights,
                       constant, flight)
 
 
-def build_succession(static: StaticRows, weights: ProblemWeights, facet_step: NDArray[np.int64],
-                     restriction: Restriction) -> SuccessionProblem:
-    """Assemble (15) for one succession.
+@dataclass(frozen=True)
+class _Layout:
+    """What :func:`build_succession` derives from the static rows and the facets' steps only."""
 
-    Args:
-        static: The rows built once per horizon by :func:`build_static_rows`.
-        weights: The weights.
-        facet_step: The step ``i`` (1..K) of each facet constraint, shape (F,).
-        restriction: The restricted constraints (15), one per facet.
-    """
+    u_cols: NDArray[np.int64]
+    slack_col: NDArray[np.int64]
+    pattern: CscPattern
+    p_mat: sp.csc_matrix
+    q_vec: FloatArray
+    cones: list[Any]
+    key: tuple[Any, ...]
+    n_rows: int
+
+
+#: The last layout built, with the static rows (held, so compared by identity), the
+#: weights and the facets' steps it was built for: the successions of one horizon share it.
+_LAST_LAYOUT: list[tuple[StaticRows, ProblemWeights, bytes, _Layout]] = []
+
+
+def _layout(static: StaticRows, weights: ProblemWeights, facet_step: NDArray[np.int64]
+            ) -> _Layout:
+    """The succession's sparsity, objective and cones (cached for the last horizon)."""
+    steps = np.asarray(facet_step, dtype=np.int64)
+    steps_key = steps.tobytes()
+    if _LAST_LAYOUT:
+        last_static, last_weights, last_steps, layout = _LAST_LAYOUT[0]
+        if last_static is static and last_weights == weights and last_steps == steps_key:
+            return layout
     k_steps = static.p_diag.size // 12
-    num_f = int(facet_step.size)
+    num_f = int(steps.size)
     n_var = 12 * k_steps + num_f
     slack_col = 12 * k_steps + np.arange(num_f)
     n_eq = int(static.eq_rhs.size)
@@ -333,27 +351,16 @@ def build_succession(static: StaticRows, weights: ProblemWeights, facet_step: ND
     slack_rows = n_eq + n_ineq_static + np.arange(num_f)
     # One 4-row second-order cone per facet, on u = (p_i, a_i) and s_f.
     first = n_eq + n_ineq_static + num_f + 4 * np.arange(num_f)
-    u_cols = 9 * (np.asarray(facet_step, dtype=np.int64)[:, None] - 1) + np.array(
-        [0, 1, 2, 6, 7, 8])
-    half_slope = 0.5 * restriction.slope
+    u_cols = 9 * (steps[:, None] - 1) + np.array([0, 1, 2, 6, 7, 8])
     soc_rows = np.concatenate([
         np.repeat(first, 6), np.repeat(first, 1), np.repeat(first + 1, 6),
         np.repeat(first + 1, 1), np.repeat(first + 2, 6), np.repeat(first + 3, 6)])
     soc_cols = np.concatenate([u_cols.ravel(), slack_col, u_cols.ravel(), slack_col,
                                u_cols.ravel(), u_cols.ravel()])
-    soc_vals = np.concatenate([
-        half_slope.ravel(), np.full(num_f, -0.5), half_slope.ravel(), np.full(num_f, -0.5),
-        -restriction.factor[:, :, 0].ravel(), -restriction.factor[:, :, 1].ravel()])
-    soc_rhs = np.zeros(4 * num_f)
-    soc_rhs[0::4] = 0.5 * (restriction.offset + 1.0)
-    soc_rhs[1::4] = 0.5 * (restriction.offset - 1.0)
     rows = np.concatenate([static.eq_rows, n_eq + static.ineq_rows, slack_rows, soc_rows])
     cols = np.concatenate([static.eq_cols, static.ineq_cols, slack_col, soc_cols])
-    vals = np.concatenate([static.eq_vals, static.ineq_vals, -np.ones(num_f), soc_vals])
     n_rows = n_eq + n_ineq_static + 5 * num_f
     pattern, a_key = csc_pattern(rows, cols, (n_rows, n_var))
-    a_mat = pattern.matrix(vals)
-    b_vec = np.concatenate([static.eq_rhs, static.ineq_rhs, np.zeros(num_f), soc_rhs])
     p_diag = np.concatenate([static.p_diag, np.full(num_f, 2.0 * weights.slack_weight
                                                     if weights.squared_slack else 0.0)])
     nz = np.flatnonzero(p_diag)
@@ -367,6 +374,37 @@ def build_succession(static: StaticRows, weights: ProblemWeights, facet_step: ND
                         clarabel.NonnegativeConeT(n_ineq_static + num_f)]
     cones += [clarabel.SecondOrderConeT(4)] * num_f
     key = (a_key, nz.tobytes(), n_eq, n_ineq_static, num_f)
-    return SuccessionProblem(P=p_mat, q=q_vec, A=a_mat, b=b_vec, cones=cones,
-                             num_steps=k_steps, num_facets=num_f, constant=static.constant,
-                             key=key)
+    layout = _Layout(u_cols=u_cols, slack_col=slack_col, pattern=pattern, p_mat=p_mat,
+                     q_vec=q_vec, cones=cones, key=key, n_rows=n_rows)
+    _LAST_LAYOUT[:] = [(static, weights, steps_key, layout)]
+    return layout
+
+
+def build_succession(static: StaticRows, weights: ProblemWeights, facet_step: NDArray[np.int64],
+                     restriction: Restriction) -> SuccessionProblem:
+    """Assemble (15) for one succession.
+
+    Args:
+        static: The rows built once per horizon by :func:`build_static_rows`.
+        weights: The weights.
+        facet_step: The step ``i`` (1..K) of each facet constraint, shape (F,).
+        restriction: The restricted constraints (15), one per facet.
+    """
+    layout = _layout(static, weights, facet_step)
+    k_steps = static.p_diag.size // 12
+    num_f = int(np.asarray(facet_step).size)
+    half_slope = 0.5 * restriction.slope
+    soc_vals = np.concatenate([
+        half_slope.ravel(), np.full(num_f, -0.5), half_slope.ravel(), np.full(num_f, -0.5),
+        -restriction.factor[:, :, 0].ravel(), -restriction.factor[:, :, 1].ravel()])
+    soc_rhs = np.zeros(4 * num_f)
+    soc_rhs[0::4] = 0.5 * (restriction.offset + 1.0)
+    soc_rhs[1::4] = 0.5 * (restriction.offset - 1.0)
+    vals = np.concatenate([static.eq_vals, static.ineq_vals, -np.ones(num_f), soc_vals])
+    a_mat = layout.pattern.matrix(vals)
+    b_vec = np.concatenate([static.eq_rhs, static.ineq_rhs, np.zeros(num_f), soc_rhs])
+    # The objective's arrays are shared by the successions of a horizon: Clarabel copies
+    # them, and nothing here writes to them.
+    return SuccessionProblem(P=layout.p_mat, q=layout.q_vec, A=a_mat, b=b_vec,
+                             cones=layout.cones, num_steps=k_steps, num_facets=num_f,
+                             constant=static.constant, key=layout.key)

@@ -205,6 +205,42 @@ def test_csc_pattern_matches_scipy_tocsc_with_duplicates_and_zeros() -> None:
     assert seen_duplicates and seen_zeros
 
 
+def test_a_succession_built_from_the_cached_layout_equals_one_built_afresh(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # The successions of a horizon share the sparsity, objective and cones
+    # (fpp_sca_problem._LAST_LAYOUT); their values are their own.
+    from mcwalk.controller import fpp_sca_problem as fp
+    from mcwalk.controller.fpp_sca import linearization
+    from mcwalk.controller.fpp_sca_balance import horizon_facets, quadratic_forms, restrict
+
+    horizon = full_horizon(load_scenario("walk"))
+    planner = FppScaPlanner()
+    weights = planner._weights()
+    static = fp.build_static_rows(horizon, weights, planner.options.min_clearance)
+    x0 = np.concatenate([horizon.com_position, horizon.com_velocity,
+                         horizon.com_acceleration])
+    first = fp.rollout(x0, np.zeros((horizon.num_steps, 3)), horizon.dt)
+    facets = horizon_facets(horizon, first[:, :3], "all")
+    forms = quadratic_forms(facets.point_a, facets.point_b, np.asarray(horizon.gravity))
+    restrictions = [restrict(forms, *linearization(facets, states)) for states in (
+        first, fp.rollout(x0, np.full((horizon.num_steps, 3), 0.5), horizon.dt))]
+    monkeypatch.setattr(fp, "_LAST_LAYOUT", [])
+    one = fp.build_succession(static, weights, facets.step, restrictions[0])
+    layout = fp._LAST_LAYOUT[0][3]
+    cached = fp.build_succession(static, weights, facets.step, restrictions[1])
+    assert fp._LAST_LAYOUT[0][3] is layout  # the second succession reused the layout
+    monkeypatch.setattr(fp, "_LAST_LAYOUT", [])
+    fresh = fp.build_succession(static, weights, facets.step, restrictions[1])
+    for got, ref in ((cached.A, fresh.A), (cached.P, fresh.P)):
+        assert np.array_equal(got.indptr, ref.indptr)
+        assert np.array_equal(got.indices, ref.indices)
+        assert np.array_equal(got.data, ref.data)
+    np.testing.assert_array_equal(cached.b, fresh.b)
+    np.testing.assert_array_equal(cached.q, fresh.q)
+    assert cached.key == fresh.key and len(cached.cones) == len(fresh.cones)
+    assert not np.array_equal(one.A.data, cached.A.data)  # the values are each its own
+
+
 def test_a_stalled_slack_stops_the_successions_early() -> None:
     from mcwalk.controller.horizon import sub_horizon
 
