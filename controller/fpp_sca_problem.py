@@ -317,14 +317,11 @@ def build_static_rows(horizon: Horizon, weights: ProblemWeights,
 class _Layout:
     """What :func:`build_succession` derives from the static rows and the facets' steps only."""
 
-    u_cols: NDArray[np.int64]
-    slack_col: NDArray[np.int64]
     pattern: CscPattern
     p_mat: sp.csc_matrix
     q_vec: FloatArray
     cones: list[Any]
     key: tuple[Any, ...]
-    n_rows: int
 
 
 #: The last layout built, with the static rows (held, so compared by identity), the
@@ -374,8 +371,7 @@ def _layout(static: StaticRows, weights: ProblemWeights, facet_step: NDArray[np.
                         clarabel.NonnegativeConeT(n_ineq_static + num_f)]
     cones += [clarabel.SecondOrderConeT(4)] * num_f
     key = (a_key, nz.tobytes(), n_eq, n_ineq_static, num_f)
-    layout = _Layout(u_cols=u_cols, slack_col=slack_col, pattern=pattern, p_mat=p_mat,
-                     q_vec=q_vec, cones=cones, key=key, n_rows=n_rows)
+    layout = _Layout(pattern=pattern, p_mat=p_mat, q_vec=q_vec, cones=cones, key=key)
     _LAST_LAYOUT[:] = [(static, weights, steps_key, layout)]
     return layout
 
