@@ -199,3 +199,31 @@ def bench_loop(repeats: int = 1, progress: bool = True) -> dict[str, Any]:
                         for p, q in zip(plain, recorded, strict=True)),
                 }
     return out
+
+
+def format_loop_bench(result: dict[str, Any]) -> str:
+    """:func:`bench_loop`'s result as a text table (``mcwalk bench loop`` without --json)."""
+    header = ("run", "fell", "sim [s]", "wall [s]", "physics/IK/MPC(solver)/other [s]",
+              "realtime", "recording", "solver only")
+    rows = [header]
+    for name, r in result.get("runs", {}).items():
+        s = r["wall_split_s"]
+        rows.append((
+            name, "yes" if r["fell"] else "no", f"{r['sim_time_s']:.2f}",
+            f"{r['wall_time_s']:.2f}",
+            f"{s['physics']:.2f}/{s['ik']:.2f}/{s['mpc']:.2f}({r['mpc_solver_s']:.2f})/"
+            f"{s['other']:.2f}",
+            f"{r['realtime_factor']:.2f}x", f"{100.0 * r['recording_overhead']:.0f} %",
+            f"{r['realtime_factor_solver_only']:.2f}x"))
+    widths = [max(len(row[i]) for row in rows) for i in range(len(header))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip()
+             for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    changed = [name for name, r in result.get("runs", {}).items()
+               if not r.get("same_trajectory_with_recorder", True)]
+    if changed:
+        lines.append(f"the recorder changed the trajectory of: {', '.join(changed)}")
+    lines.append(f"{result.get('repeats', 1)} timed pair(s) per run; realtime = simulated / "
+                 "wall time; solver only = the realtime factor if the MPC cost only its")
+    lines.append("solver's time (OSQP, Clarabel); --json for every field")
+    return "\n".join(lines)

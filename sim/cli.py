@@ -354,6 +354,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         result = bench_loop(repeats=args.repeats or 1, progress=not args.json)
     if args.json:
         _print_json(result)
+    elif args.what == "loop":
+        from mcwalk.sim.bench import format_loop_bench
+
+        print(format_loop_bench(result))
     else:
         from mcwalk.sim.log_json import finite_or_none, plain
 

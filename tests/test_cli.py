@@ -128,3 +128,28 @@ def test_run_text_output_states_the_targets_the_flight_and_the_hands() -> None:
     assert missed[0].endswith("missed")
     assert missed[1] == "longest flight (no foot or hand in contact) 0.324 s"
     assert len(missed) == 2
+
+
+def test_bench_loop_prints_a_table_without_json(monkeypatch: pytest.MonkeyPatch,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    from mcwalk.sim import bench, cli
+
+    def run(name: str, fell: bool, same: bool) -> dict:  # type: ignore[type-arg]
+        return {"fell": fell, "sim_time_s": 5.5, "wall_time_s": 2.5,
+                "wall_split_s": {"physics": 0.2, "ik": 0.8, "mpc": 1.1, "other": 0.4},
+                "mpc_solver_s": 0.7, "realtime_factor": 2.2, "recording_overhead": 0.12,
+                "realtime_factor_solver_only": 2.75, "same_trajectory_with_recorder": same}
+
+    result = {"repeats": 1, "runs": {"walk/fpp-sca": run("walk", False, True),
+                                     "jump/fpp-sca": run("jump", True, False)}}
+    monkeypatch.setattr(bench, "bench_loop", lambda repeats, progress: result)
+    assert cli.main(["bench", "loop"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split()[:2] == ["run", "fell"] and set(lines[1]) <= {"-", " "}
+    walk = next(line for line in lines if line.startswith("walk/fpp-sca"))
+    assert walk.split() == ["walk/fpp-sca", "no", "5.50", "2.50",
+                            "0.20/0.80/1.10(0.70)/0.40", "2.20x", "12", "%", "2.75x"]
+    assert next(line for line in lines if line.startswith("jump/fpp-sca")).split()[1] == "yes"
+    assert "the recorder changed the trajectory of: jump/fpp-sca" in lines
+    assert cli.main(["bench", "loop", "--json"]) == 0  # --json keeps every field
+    assert json.loads(capsys.readouterr().out)["runs"]["walk/fpp-sca"]["mpc_solver_s"] == 0.7
