@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from mcwalk.controller.balance import (
     BalanceCheck,
@@ -46,10 +47,16 @@ class PlanReport:
     feasible: bool
 
 
-def evaluate(plan: Plan, horizon: Horizon, tolerance: float = 0.01) -> PlanReport:
-    """Judge ``plan`` with the oracle (at the instants with a defined acceleration)."""
+def checked_steps(plan: Plan) -> NDArray[np.bool_]:
+    """The instants the oracle judges: a defined acceleration, and not FPP-SCA's ``x_0``."""
     sel = np.asarray(plan.acc_defined, dtype=bool).copy()
     sel[0] = sel[0] and plan.stats.planner == "aqp"  # FPP-SCA's x_0 state is given
+    return sel
+
+
+def evaluate(plan: Plan, horizon: Horizon, tolerance: float = 0.01) -> PlanReport:
+    """Judge ``plan`` with the oracle (at the instants with a defined acceleration)."""
+    sel = checked_steps(plan)
     c = horizon.contacts
     oracle = check_balance(plan.com[sel], plan.com_acc[sel], c.points[sel], c.active[sel],
                            horizon.mass, horizon.gravity, max_force=c.max_force)
@@ -94,8 +101,7 @@ def hand_forces(report: PlanReport) -> dict[str, dict[str, float]]:
     """
     p, c = report.plan, report.horizon.contacts
     alpha = p.alpha if p.alpha is not None else report_alpha(report)
-    sel = np.asarray(p.acc_defined, dtype=bool).copy()
-    sel[0] = sel[0] and p.stats.planner == "aqp"
+    sel = checked_steps(p)
     out: dict[str, dict[str, float]] = {}
     for index, (name, kind) in enumerate(zip(c.names, c.kinds, strict=True)):
         cols = np.flatnonzero(c.contact_of_point == index)
@@ -144,8 +150,6 @@ def save_npz(report: PlanReport, path: Path) -> None:
 def report_alpha(report: PlanReport) -> FloatArray:
     """The oracle's multipliers spread back over all instants, shape (K+1, N)."""
     p = report.plan
-    sel = np.asarray(p.acc_defined, dtype=bool).copy()
-    sel[0] = sel[0] and p.stats.planner == "aqp"
     alpha = np.zeros((p.num_steps + 1, report.horizon.contacts.num_points))
-    alpha[sel] = report.oracle.alpha
+    alpha[checked_steps(p)] = report.oracle.alpha
     return alpha

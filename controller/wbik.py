@@ -229,11 +229,13 @@ class WholeBodyIk:
         cost = np.full(model.nv, o.posture_cost_upper)
         joint_costs = o.joint_posture_cost or {}
         cost[:6] = 0.0
+        leg_dofs: list[int] = []
         for j in range(model.njnt):
             if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
                 continue
             name = model.joint(j).name
             if name in leg_joints:
+                leg_dofs.append(int(model.jnt_dofadr[j]))
                 cost[model.jnt_dofadr[j]] = o.posture_cost
             if name in joint_costs:
                 cost[model.jnt_dofadr[j]] = joint_costs[name]
@@ -243,9 +245,7 @@ class WholeBodyIk:
                              f"{', '.join(sorted(unknown))} in the model")
         self.posture_task = mink.PostureTask(model, cost=cost)
         self._posture_cost = cost
-        self._leg_dofs = np.array([model.jnt_dofadr[j] for j in range(model.njnt)
-                                   if model.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE
-                                   and model.joint(j).name in leg_joints], dtype=int)
+        self._leg_dofs = np.array(leg_dofs, dtype=int)
         self._leg_posture_cost: float | None = None  # the override in use
         root = model.body(int(model.jnt_bodyid[0])).name
         self.base_task = mink.FrameTask(root, "body", position_cost=1e3, orientation_cost=1e3,
