@@ -249,7 +249,7 @@ class RecedingHorizonMpc:
         """Wall time spent so far inside the planners' solvers (OSQP, Clarabel), in [s]."""
         planners = [self.planner] + ([self.hold_planner] if self.hold_planner is not None
                                      and self.hold_planner is not self.planner else [])
-        return float(sum(getattr(p, "solver_time_s", 0.0) for p in planners))
+        return float(sum(p.solver_time_s for p in planners))
 
     def terminal_target(self, t_end: float) -> FloatArray:
         """The derived ``x_f`` at ``t_end`` (see the module docstring), in [m]."""

@@ -131,6 +131,7 @@ def test_first_update_failing_without_guide_holds_the_com() -> None:
 
     class Failing:
         name = "failing"
+        solver_time_s = 0.0
 
         def solve(self, horizon, warm_start: WarmStart | None = None) -> Plan:  # type: ignore[no-untyped-def]
             raise InfeasibleError("no", [1], [1.0])
