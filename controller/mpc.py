@@ -13,10 +13,10 @@ are reachable ends for a short horizon (aiming instead at, say, the centroid of 
 active at ``t + K dt`` asks for a CoM already over a foot that has just landed). When the
 horizon reaches the scenario's end it shrinks to end there, with the scenario's ``x(T)``,
 so that with ``K`` covering the whole scenario the first tick solves exactly the
-full-horizon problem. After the end, a holding horizon keeps the final position with zero
-terminal velocity; it may be solved by a planner of its own (``hold_planner``: the same
-method with other weights), because coming to rest at a point is a regulation problem, not
-the walk's trade-off between tracking and smoothness.
+full-horizon problem. After the end (or from ``hold_lead`` before it), a holding horizon
+keeps the final position with zero terminal velocity; it may be solved by a planner of its
+own (``hold_planner``: the same method with other weights), because coming to rest at a
+point is a regulation problem, not the walk's trade-off between tracking and smoothness.
 
 A planner error with a warm start is retried once from the planner's own initial guess. A
 tick that fails (a solver error, an infeasible plan, a non-finite result, an overrun of
@@ -96,6 +96,8 @@ class MpcOptions:
             standing at the end, a CoM that ended behind the small feet (a foot landed
             short) is still over the real soles, and only they let a hard-constrained
             planner bring it forward.
+        hold_lead: The holding horizons (and ``hold_planner``) start this long before
+            the scenario's end, in [s] (0: only once less than 2 steps remain).
     """
 
     horizon_steps: int = 16
@@ -114,6 +116,7 @@ class MpcOptions:
     toe_off_support: tuple[float, float] | None = None
     toe_off_reach: float = 0.0
     hold_sole_size: tuple[float, float] | None = None
+    hold_lead: float = 0.0
 
     def __post_init__(self) -> None:
         if self.horizon_steps < 2:
@@ -124,6 +127,8 @@ class MpcOptions:
                                     != 2 or min(self.near_sole_size) <= 0.0):
             raise InputError("mpc: near_steps > 0 needs near_sole_size = [length, width] "
                              f"> 0, got {self.near_sole_size}")
+        if not np.isfinite(self.hold_lead) or self.hold_lead < 0.0:
+            raise InputError(f"mpc: hold_lead must be >= 0 s, got {self.hold_lead}")
         if self.hold_sole_size is not None and (len(self.hold_sole_size) != 2
                                                 or min(self.hold_sole_size) <= 0.0):
             raise InputError("mpc: hold_sole_size must be [length, width] > 0, got "
@@ -215,8 +220,8 @@ class RecedingHorizonMpc:
         planner: The planner (its workspace persists across ticks).
         mass: Robot mass, in [kg].
         options: MPC settings.
-        hold_planner: The planner of the holding horizons, from the scenario's end on
-            (``None``: ``planner``).
+        hold_planner: The planner of the holding horizons, from the scenario's end on (or
+            ``hold_lead`` before it; ``None``: ``planner``).
     """
 
     def __init__(self, scenario: Scenario, planner: Planner, mass: float,
@@ -271,8 +276,12 @@ class RecedingHorizonMpc:
         return int(round((self.scenario.duration - t) / self.scenario.dt))
 
     def holding(self, t: float) -> bool:
-        """Whether the tick at ``t`` solves a holding horizon (less than 2 steps remain)."""
-        return self._remaining_steps(t) < 2
+        """Whether the tick at ``t`` solves a holding horizon.
+
+        It does when less than 2 steps remain, or within ``hold_lead`` of the end.
+        """
+        return (self._remaining_steps(t) < 2
+                or t >= self.scenario.duration - self.options.hold_lead - 1e-9)
 
     def horizon_at(self, t: float, position: FloatArray, velocity: FloatArray,
                    acceleration: FloatArray | None) -> Horizon:
@@ -280,12 +289,12 @@ class RecedingHorizonMpc:
         sc = self.scenario
         k = self.options.horizon_steps
         remaining = self._remaining_steps(t)
-        if remaining >= k:
+        if remaining >= k and not self.holding(t):
             free = False if self.options.free_intermediate_end_velocity else None
             horizon = sub_horizon(sc, t, k, position, velocity,
                                   self.terminal_target(t + k * sc.dt), acceleration, self.mass,
                                   terminal_velocity_zero=free)
-        elif remaining >= 2:
+        elif remaining >= 2 and not self.holding(t):
             horizon = sub_horizon(sc, t, remaining, position, velocity, sc.com_final_position,
                                   acceleration, self.mass)
         else:

@@ -140,15 +140,17 @@ class LoopOptions:
         toe_off_reach: See :class:`~mcwalk.controller.mpc.MpcOptions`, in [m].
         hold_sole_size: See :class:`~mcwalk.controller.mpc.MpcOptions` (``None``: the
             scenario's feet).
+        hold_lead: See :class:`~mcwalk.controller.mpc.MpcOptions`, in [s].
         hold_planner_options: Planner options that override the scenario's
             (``[planner.aqp]``, ``[planner.fpp_sca]``) in the holding horizons, from the
-            scenario's end on (``None``: the same planner throughout). After the end the
-            robot only has to come to rest at the final CoM: a regulation problem, where
-            the walk's trade-off (FPP-SCA: ``q_tracking`` 1 against ``q_jerk`` 1e-4, the
-            paper's) corrects a few centimetres of drift too slowly for the measured state
-            to follow (each tick re-plans from where the robot drifted to). The holding
-            horizons start with the tick whose horizon would have less than 2 steps
-            before the end (:meth:`~mcwalk.controller.mpc.RecedingHorizonMpc.holding`).
+            scenario's end (or ``hold_lead`` before it) on (``None``: the same planner
+            throughout). After the end the robot only has to come to rest at the final
+            CoM: a regulation problem, where the walk's trade-off (FPP-SCA:
+            ``q_tracking`` 1 against ``q_jerk`` 1e-4, the paper's) corrects a few
+            centimetres of drift too slowly for the measured state to follow (each tick
+            re-plans from where the robot drifted to). The holding horizons start with
+            the tick whose horizon would have less than 2 steps before the end, or
+            ``hold_lead`` before it (:meth:`~mcwalk.controller.mpc.RecedingHorizonMpc.holding`).
         free_intermediate_end_velocity: See
             :class:`~mcwalk.controller.mpc.MpcOptions` (off: the scenario's terminal
             velocity condition ends every horizon).
@@ -208,6 +210,7 @@ class LoopOptions:
     toe_off_reach: float = 0.0
     hold_planner_options: Mapping[str, Any] | None = None
     hold_sole_size: tuple[float, float] | None = None
+    hold_lead: float = 0.0
 
     def __post_init__(self) -> None:
         if self.hold_planner_options is not None and not isinstance(

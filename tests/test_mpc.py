@@ -278,3 +278,52 @@ def test_the_solver_time_grows_with_each_solve_and_the_mpc_sums_its_planners(
     # One planner for both roles is counted once.
     assert RecedingHorizonMpc(sc, planner, sc.mass or 0.0, hold_planner=planner
                               ).solver_time_s == planner.solver_time_s
+
+
+def test_hold_lead_starts_the_holding_horizons_earlier() -> None:
+    # hold_lead: the holding horizons (K steps, the final position, zero terminal
+    # velocity, hold_sole_size, hold_planner) start that long before the end; 0 (the
+    # default) keeps them after the last tick with 2 steps left.
+    from mcwalk.errors import InputError
+
+    sc = load_scenario("walk")  # 4.5 s; the last landing at 3.8 s
+    x, v = sc.com_final_position, np.zeros(3)
+    default = RecedingHorizonMpc(sc, AqpPlanner(), sc.mass or 0.0,
+                                 MpcOptions(hold_sole_size=(0.4, 0.2)))
+    early = RecedingHorizonMpc(sc, AqpPlanner(), sc.mass or 0.0,
+                               MpcOptions(hold_lead=0.7, hold_sole_size=(0.4, 0.2)))
+    left = np.flatnonzero(np.array(early.horizon_at(0.0, x, v, None).contacts.contact_of_point)
+                          == 0)
+    for t, holding in ((3.6, False), (3.7, False), (3.8, True), (4.0, True), (4.4, True)):
+        assert early.holding(t) == holding
+        assert default.holding(t) == (t >= 4.4)
+        horizon = early.horizon_at(t, x, v, None)
+        assert horizon.num_steps == (16 if holding else round((sc.duration - t) / sc.dt))
+        assert horizon.terminal_velocity_zero or not holding
+        np.testing.assert_allclose(horizon.com_final, sc.com_final_position)
+        size = (0.4, 0.2) if holding else sc.contact_plan.contacts[0].size
+        np.testing.assert_allclose(np.ptp(horizon.contacts.points[0, left, :2], axis=0),
+                                   size, atol=1e-12)
+    with pytest.raises(InputError, match="hold_lead"):
+        MpcOptions(hold_lead=-0.1)
+
+
+def test_hold_lead_hands_the_early_holding_ticks_to_the_hold_planner() -> None:
+    calls: list[tuple[str, float]] = []
+
+    class Recording(AqpPlanner):
+        def __init__(self, label: str) -> None:
+            super().__init__()
+            self.label = label
+
+        def solve(self, horizon, warm_start=None):  # type: ignore[no-untyped-def]
+            calls.append((self.label, round(float(horizon.times[0]), 1)))
+            return super().solve(horizon, warm_start)
+
+    sc = load_scenario("walk")
+    mpc = RecedingHorizonMpc(sc, Recording("walk"), sc.mass or 0.0,
+                             MpcOptions(horizon_steps=8, hold_lead=0.7),
+                             hold_planner=Recording("hold"))
+    for t in (3.6, 3.7, 3.8, 3.9):
+        mpc.update(t, sc.com_final_position, np.zeros(3))
+    assert [label for label, t in calls if t >= 3.6] == ["walk", "walk", "hold", "hold"]
