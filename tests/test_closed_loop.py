@@ -36,11 +36,6 @@ def _check(summary: dict[str, Any]) -> None:
 
 
 NOT_YET = {
-    ("walk-hand", "fpp-sca"): "stands (at all 6 neighbouring settings), the hand bears load "
-                              "throughout, but the CoM ends 6.2 cm off, a foot 4.8 cm, and "
-                              "the torso yaws 13.6 deg: its plans lean the CoM towards the "
-                              "wall on 85 N of hand force, the arm gives 42 N (see "
-                              "closed_loop/walk-hand.toml)",
     ("stairs-hand", "aqp"): "with the toe-off it stands on step 1 and puts the right foot "
                             "on step 2, short (x = 0.38-0.43 m for 0.48, across the nose); "
                             "every MPC tick from 1.6 s is unbalanced, and the robot falls "
@@ -160,7 +155,7 @@ def test_walk_hand_hand_bears_load() -> None:
 def test_walk_hand_hand_force_positive_throughout(planner: str) -> None:
     # The hand's target of issue 5: a positive measured normal force at every sample of
     # its planned interval. Measured (the hand's 3 cm pad, its force regulated to 50 N):
-    # at least 6.7 N (aqp) and 14.1 N (fpp-sca).
+    # at least 6.7 N (aqp) and 20.8 N (fpp-sca).
     s = _run("walk-hand", planner)
     assert not s["fell"], s["fall_reason"]
     hand = s["hand_force"]["right_hand"]
@@ -234,3 +229,10 @@ def test_one_geoms_contact_force_is_the_sum_over_all_contacts() -> None:
     for geom in ("left_foot", "right_foot", "right_hand"):
         np.testing.assert_array_equal(loop.contact_force(geom), every[geom])
     assert every["left_foot"][2] > 100.0 and not every["right_hand"].any()
+
+
+def test_the_loop_hands_hold_lead_to_its_mpc() -> None:
+    scenario = load_run_scenario("walk-hand")
+    loop = ClosedLoop(scenario, "fpp-sca", loop_options_for(scenario, "fpp-sca"))
+    assert loop.mpc.options.hold_lead == 0.7
+    assert loop.mpc.options.hold_sole_size == pytest.approx((0.283, 0.1045))

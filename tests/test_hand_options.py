@@ -72,6 +72,12 @@ def test_walk_hand_sets_the_hand_options_per_planner_and_walk_keeps_the_defaults
             options = loop_options_for(load_run_scenario(name), planner)
             assert options.hand_force_target == 0.0
             assert options.ik.joint_posture_cost is None
+    # FPP-SCA's own settings (session 8): the press offset capped at 3 cm, the holding
+    # horizons from the last landing on, with the real soles; AQP keeps the defaults.
+    assert (fpp.hand_force_max_offset, fpp.hold_lead) == (pytest.approx(0.03), 0.7)
+    assert fpp.hold_sole_size == pytest.approx((0.283, 0.1045))
+    assert (fpp.limbs.xy_end, fpp.limbs.descent_start) == (0.85, 0.8)
+    assert (aqp.hand_force_max_offset, aqp.hold_lead, aqp.hold_sole_size) == (0.05, 0.0, None)
 
 
 def test_force_feedback_moves_the_hand_target_into_the_wall_during_the_phase() -> None:
