@@ -192,7 +192,8 @@ class LimbMotion:
                toe_off_scale: float = 1.0) -> LimbTarget | None:
         """The target of ``contact`` at time ``t`` (``None``: no task, e.g. a free hand).
 
-        ``toe_off_scale`` scales the heel lift of a foot in its toe-off (in [0, 1]).
+        ``toe_off_scale`` scales the heel lift of a foot in its toe-off (in [0, 1]), and
+        the lift the swing that follows starts from (the loop passes its value at lift-off).
         """
         if contact.kind == "rectangle":
             return self._foot(contact, t, toe_off_scale)
@@ -228,7 +229,7 @@ class LimbMotion:
         rotation = self._swing_rotation(a, b, s)
         position = self._swing_position(a, b, s)
         pitch = self.options.swing_pitch * self._pitch_weight(s)
-        toe = self.toe_off_pitch(contact, a, a.end)
+        toe = self.toe_off_pitch(contact, a, a.end) * toe_off_scale
         if toe != 0.0:  # start from the toe-off's pose, blended out over the rise
             fade = 1.0 - smoothstep(s / self.options.rise_end)
             lifted, _ = toe_off_pose(a.position, a.rotation, toe, self.options.toe_off_pivot)

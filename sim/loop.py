@@ -240,6 +240,7 @@ class ClosedLoop:
         self._geom_selection: dict[str, tuple[dict[int, str], np.ndarray]] = {}  # its masks
         self._foot_yaw: dict[str, float] = {}  # contact name -> latched yaw, in [rad]
         self._swing_yaw_offset: dict[str, float] = {}  # at lift-off: latched - planned
+        self._toe_off_gates: dict[str, float] = {}  # contact name -> last gate in contact
         self._hand_cmd: dict[str, np.ndarray] = {}
         self._press_offset: dict[str, float] = {}  # contact name -> force feedback, [m]
 
@@ -528,17 +529,22 @@ class ClosedLoop:
         1 once the measured CoM is ahead of the foot's toe edge (along the foot's x axis),
         0 while it is ``toe_off_com_margin`` or more behind it, minimum jerk in between:
         a heel lifted while the CoM is behind the toe leaves the CoM behind the support.
+        In the swing that follows, the gate keeps its value at lift-off, so that the swing
+        starts from the heel lift commanded last (the planned full lift would be a jump of
+        the foot's target in one IK step).
         """
         margin = self.options.toe_off_com_margin
         if margin is None or contact.kind != "rectangle":
             return 1.0
         phase = contact.active_phase(min(t, self.scenario.duration), self.scenario.duration)
         if phase is None:
-            return 1.0
+            return self._toe_off_gates.get(contact.name, 1.0)
         axis = phase.rotation[:, 0]
         toe = phase.position + self.limbs.options.toe_off_pivot * axis
         ahead = float((self.com - toe) @ axis)
-        return smoothstep(1.0 + ahead / margin)
+        gate = smoothstep(1.0 + ahead / margin)
+        self._toe_off_gates[contact.name] = gate
+        return gate
 
     def _rate_limited(self, site: str, limb: LimbTarget | None) -> LimbTarget | None:
         """``limb`` moved from the previous target at most ``hand_max_speed``.

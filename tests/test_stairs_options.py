@@ -182,6 +182,13 @@ def test_toe_off_lifts_the_heel_in_contact_then_the_swing_starts_there() -> None
     np.testing.assert_allclose(before.position[0] + 0.1415 * before.rotation[0, 0],
                                right.phases[0].position[0] + 0.1415, atol=1e-9)
     assert motion.target(right, 1.7, toe_off_scale=0.0).rotation == pytest.approx(np.eye(3))
+    # A partial lift (the loop's CoM gate) carries on into the swing: the swing starts
+    # from the lift commanded at lift-off, not from the full one.
+    for scale in (0.0, 0.3):
+        held, swing = (motion.target(right, t, toe_off_scale=scale) for t in (1.9 - 1e-6,
+                                                                              1.9 + 1e-6))
+        np.testing.assert_allclose(held.position, swing.position, atol=1e-5)
+        np.testing.assert_allclose(held.rotation, swing.rotation, atol=1e-4)
     # Off by default: the left foot's first swing, and every phase, as before.
     default = LimbMotion(scenario.contact_plan, LimbMotionOptions())
     np.testing.assert_allclose(default.target(right, 1.85).rotation, np.eye(3), atol=1e-12)
@@ -223,3 +230,18 @@ def test_toe_off_is_off_in_the_mpc_by_default() -> None:
     assert h.reach_offsets is None
     np.testing.assert_allclose(h.contacts.points,
                                scenario.contact_plan.sample(h.times).points)
+
+
+def test_the_toe_off_gate_keeps_its_lift_off_value_through_the_swing() -> None:
+    from mcwalk.sim.loop import ClosedLoop
+
+    scenario = load_run_scenario("stairs-hand")
+    loop = ClosedLoop(scenario, "aqp", loop_options_for(scenario, "aqp"))
+    right = scenario.contact_plan.contacts[1]  # toe edge at x = 0.1415 m until 1.9 s
+    margin = loop.options.toe_off_com_margin
+    assert margin is not None
+    loop.com = np.array([0.1415 - 0.5 * margin, 0.0, 0.7])  # halfway into the gate
+    assert loop._toe_off_gate(right, 1.85) == pytest.approx(0.5)
+    loop.com = np.array([0.0, 0.0, 0.7])  # in the swing the gate no longer looks
+    assert loop._toe_off_gate(right, 2.0) == pytest.approx(0.5)
+    assert loop._toe_off_gate(right, 1.85) == 0.0  # in contact again: the CoM decides
