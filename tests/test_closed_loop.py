@@ -40,10 +40,10 @@ NOT_YET = {
                             "on step 2, short (x = 0.38-0.43 m for 0.48, across the nose); "
                             "every MPC tick from 1.6 s is unbalanced, and the robot falls "
                             "backwards once the left foot leaves step 1: pelvis low at "
-                            "4.36 s; hand 21 N, in contact 69 % of its interval (see "
+                            "4.16 s; hand 21 N, in contact 69 % of its interval (see "
                             "closed_loop/stairs-hand.toml)",
     ("stairs-hand", "fpp-sca"): "its plan brings the CoM to x = 0.10 m only by the rear "
-                                "foot's lift-off (1.9 s): torso tilt at 2.52 s, in the "
+                                "foot's lift-off (1.9 s): torso tilt at 2.47 s, in the "
                                 "single support on step 1; no hand force",
 }
 
