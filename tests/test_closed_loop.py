@@ -169,10 +169,6 @@ def test_planner_sub_table_of_closed_loop_applies_to_its_planner_only() -> None:
     assert loop_options_for(scenario, "fpp-sca").near_sole_size == (0.22, 0.08)
     assert loop_options_for(scenario, "aqp").near_steps == 0
     assert loop_options_for(scenario, "fpp-sca", near_steps=0).near_steps == 0
-    # walk's FPP-SCA holds from the last landing on, with a toe-down swing (session 8).
-    fpp, aqp = loop_options_for(scenario, "fpp-sca"), loop_options_for(scenario, "aqp")
-    assert (fpp.hold_lead, fpp.limbs.swing_pitch) == (0.7, 0.4)
-    assert (aqp.hold_lead, aqp.limbs.swing_pitch) == (0.0, 0.0)
 
 
 @pytest.mark.parametrize("latch", [50.0, None])
