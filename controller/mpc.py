@@ -289,12 +289,13 @@ class RecedingHorizonMpc:
         sc = self.scenario
         k = self.options.horizon_steps
         remaining = self._remaining_steps(t)
-        if remaining >= k and not self.holding(t):
+        holding = self.holding(t)  # also whenever fewer than 2 steps remain
+        if remaining >= k and not holding:
             free = False if self.options.free_intermediate_end_velocity else None
             horizon = sub_horizon(sc, t, k, position, velocity,
                                   self.terminal_target(t + k * sc.dt), acceleration, self.mass,
                                   terminal_velocity_zero=free)
-        elif remaining >= 2 and not self.holding(t):
+        elif not holding:
             horizon = sub_horizon(sc, t, remaining, position, velocity, sc.com_final_position,
                                   acceleration, self.mass)
         else:

@@ -171,24 +171,27 @@ def test_near_steps_settings_are_checked(kwargs: dict) -> None:
         MpcOptions(**kwargs)
 
 
+class _Recording(AqpPlanner):
+    """AQP that appends ``(label, the horizon's first time)`` to ``calls`` at each solve."""
+
+    def __init__(self, label: str, calls: list[tuple[str, float]]) -> None:
+        super().__init__()
+        self.label, self.calls = label, calls
+
+    def solve(self, horizon, warm_start=None):  # type: ignore[no-untyped-def]
+        self.calls.append((self.label, float(horizon.times[0])))
+        return super().solve(horizon, warm_start)
+
+
 def test_the_hold_planner_solves_the_holding_horizons_only() -> None:
     # hold_planner: the holding horizons (from the tick whose horizon would have less than
     # 2 steps before the end) have a planner of their own; the guide and the other ticks
     # use the scenario's.
     calls: list[tuple[str, float]] = []
-
-    class Recording(AqpPlanner):
-        def __init__(self, label: str) -> None:
-            super().__init__()
-            self.label = label
-
-        def solve(self, horizon, warm_start=None):  # type: ignore[no-untyped-def]
-            calls.append((self.label, float(horizon.times[0])))
-            return super().solve(horizon, warm_start)
-
     sc = load_scenario("walk")
-    mpc = RecedingHorizonMpc(sc, Recording("walk"), sc.mass or 0.0,
-                             MpcOptions(horizon_steps=8), hold_planner=Recording("hold"))
+    mpc = RecedingHorizonMpc(sc, _Recording("walk", calls), sc.mass or 0.0,
+                             MpcOptions(horizon_steps=8),
+                             hold_planner=_Recording("hold", calls))
     state = (sc.com_initial_position, np.zeros(3))
     for tick in range(47):  # 0 .. 4.6 s, each tick fed the previous plan's state
         mpc.update(tick * sc.dt, *state)  # (AQP with its defaults: some not balanced)
@@ -310,20 +313,11 @@ def test_hold_lead_starts_the_holding_horizons_earlier() -> None:
 
 def test_hold_lead_hands_the_early_holding_ticks_to_the_hold_planner() -> None:
     calls: list[tuple[str, float]] = []
-
-    class Recording(AqpPlanner):
-        def __init__(self, label: str) -> None:
-            super().__init__()
-            self.label = label
-
-        def solve(self, horizon, warm_start=None):  # type: ignore[no-untyped-def]
-            calls.append((self.label, round(float(horizon.times[0]), 1)))
-            return super().solve(horizon, warm_start)
-
     sc = load_scenario("walk")
-    mpc = RecedingHorizonMpc(sc, Recording("walk"), sc.mass or 0.0,
+    mpc = RecedingHorizonMpc(sc, _Recording("walk", calls), sc.mass or 0.0,
                              MpcOptions(horizon_steps=8, hold_lead=0.7),
-                             hold_planner=Recording("hold"))
+                             hold_planner=_Recording("hold", calls))
     for t in (3.6, 3.7, 3.8, 3.9):
         mpc.update(t, sc.com_final_position, np.zeros(3))
-    assert [label for label, t in calls if t >= 3.6] == ["walk", "walk", "hold", "hold"]
+    assert [label for label, t in calls if round(t, 1) >= 3.6] == ["walk", "walk", "hold",
+                                                                   "hold"]
