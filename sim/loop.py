@@ -13,15 +13,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from typing import Any, Protocol
 
 import mujoco
 import numpy as np
 
 from mcwalk.controller.balance import needed_contact_force
-from mcwalk.controller.contact_plan import Contact, rotation_from_normal
-from mcwalk.controller.limb_motion import LimbMotion, LimbTarget, smoothstep
+from mcwalk.controller.limb_motion import LimbMotion, smoothstep
 from mcwalk.controller.mpc import MpcOptions, MpcUpdate, RecedingHorizonMpc
 from mcwalk.controller.plan import Plan
 from mcwalk.controller.planner import make_planner
@@ -29,27 +28,13 @@ from mcwalk.controller.scenario import Scenario
 from mcwalk.controller.trajectory import ComSample, sample_plan
 from mcwalk.controller.wbik import IkTargets, WholeBodyIk
 from mcwalk.errors import InputError, SolverError
+from mcwalk.sim.contact_forces import ContactForces
 from mcwalk.sim.fall import FallDetector
-from mcwalk.sim.flight import ballistic_reference, flight_intervals, landing_height
+from mcwalk.sim.flight import ballistic_reference, flight_intervals
+from mcwalk.sim.flight_phases import FlightPhases
+from mcwalk.sim.limb_targets import LimbTargets
 from mcwalk.sim.loop_options import LoopOptions, loop_options_for
-
-#: The shortest loss of all foot contacts taken as a flight by the landing logic, in [s].
-MIN_FLIGHT_S = 0.05
-
-
-def hand_press_offset(offset: float, force: float, target: float, gain: float, dt: float,
-                      bound: float) -> float:
-    """One step of a hand's integral force feedback, in [m] (positive: into the surface).
-
-    Args:
-        offset: The current offset, in [m].
-        force: The measured normal force, in [N].
-        target: The force regulated to, in [N].
-        gain: Offset rate per newton of force error, in [m/(N s)].
-        dt: Time step, in [s].
-        bound: The offset stays within ``[-bound, bound]``, in [m].
-    """
-    return float(np.clip(offset + gain * (target - force) * dt, -bound, bound))
+from mcwalk.sim.run_metrics import RunMetrics, hand_force_summary, percentiles
 
 
 class Disturbance(Protocol):
@@ -77,49 +62,6 @@ class LoopObserver(Protocol):
 
     def on_mpc(self, loop: ClosedLoop, update: MpcUpdate) -> None:
         """After an MPC tick."""
-
-
-@dataclass
-class RunMetrics:
-    """What the loop accumulates for the summary (all SI units)."""
-
-    com_errors: list[float] = field(default_factory=list)
-    mpc_ms: list[float] = field(default_factory=list)
-    ik_ms: list[float] = field(default_factory=list)
-    physics_s: float = 0.0
-    ik_s: float = 0.0
-    mpc_s: float = 0.0
-    #: The part of ``mpc_s`` spent inside the planners' solvers (OSQP, Clarabel).
-    mpc_solver_s: float = 0.0
-    max_dldt: float = 0.0
-    peak_torque_ratio: float = 0.0
-    peak_velocity_ratio: float = 0.0
-    max_torso_yaw_deg: float = 0.0
-    flight_start: float | None = None
-    flights: list[tuple[float, float]] = field(default_factory=list)
-    hand_force: dict[str, list[tuple[float, float, float, float]]] = field(
-        default_factory=dict)
-
-
-def _hand_force_summary(rows: list[tuple[float, float, float, float]]) -> dict[str, float]:
-    """A hand's ``hand_force`` summary from its ``(t, planned, measured, needed)`` samples.
-
-    ``planned`` is the plan's multiplier's normal force (AQP's alpha-step, FPP-SCA's oracle
-    NNLS), ``needed`` the least normal force with which the plan's instant is balanced
-    (:func:`~mcwalk.controller.balance.least_contact_force`; NaN where none is), in [N].
-    """
-    planned = float(np.mean([r[1] for r in rows]))
-    measured = [r[2] for r in rows]
-    needed_samples = [r[3] for r in rows if np.isfinite(r[3])]
-    needed = float(np.mean(needed_samples)) if needed_samples else float("nan")
-    mean = float(np.mean(measured))
-    return {"planned_mean_n": planned, "measured_mean_n": mean,
-            "measured_over_planned": mean / max(planned, 1e-9),
-            "needed_mean_n": needed,
-            "measured_over_needed": mean / max(needed, 1e-9) if needed_samples
-            else float("nan"),
-            "measured_min_n": float(min(measured)),
-            "fraction_in_contact": float(np.mean([f > 0.0 for f in measured]))}
 
 
 class ClosedLoop:
@@ -208,17 +150,19 @@ class ClosedLoop:
         #: kv / kp of each position servo, in [s] (biasprm = [0, -kp, -kv]).
         self.damping_time = -self.model.actuator_biasprm[:, 2] / self.model.actuator_gainprm[:, 0]
         self.qd_cmd = np.zeros(self.model.nu)
-        #: The planned flights: intervals where the contact plan has no foot active [s].
-        self.flight_intervals = flight_intervals(scenario.contact_plan, scenario.duration,
-                                                 self.model.opt.timestep)
+        #: The planned flights (intervals where the contact plan has no foot active, [s])
+        #: and the measured take-offs and touchdowns.
+        self.flights = FlightPhases(flight_intervals(scenario.contact_plan, scenario.duration,
+                                                     self.model.opt.timestep),
+                                    scenario.dt, o)
         self.metrics = RunMetrics()
         self._needed_plan: Plan | None = None
         self._needed_cache: dict[tuple[int, int], np.ndarray] = {}
-        self._limb_geom = np.zeros(self.model.ngeom, dtype=bool)  # soles and hands
-        limb_geoms = names.FOOT_GEOMS + names.HAND_GEOMS
-        self._limb_geom_names = {self.model.geom(g).id: g for g in limb_geoms}
-        self._limb_geom[list(self._limb_geom_names)] = True
-        self._last_free = 0.0
+        #: The measured forces on the soles and the hands.
+        self.forces = ContactForces(self.model, self.data, names.FOOT_GEOMS + names.HAND_GEOMS)
+        #: The IK's limb targets: the planned trajectories, corrected on measures.
+        self.limb_targets = LimbTargets(scenario, o, self.limbs, self.model, self.data,
+                                        self.forces, names)
         self.fell: str | None = None
         self.com = np.zeros(3)
         self.com_true = np.zeros(3)
@@ -230,19 +174,8 @@ class ClosedLoop:
         self._com_offset = np.zeros(2)  # settle_com_offset_tau's filtered gap
         self.last_update: MpcUpdate | None = None
         self._previous_plan: Plan | None = None
-        self._flight_state: dict[int, dict[str, Any]] = {}
-        self._touchdown: tuple[float, float, float] | None = None
         self._tick_time = 0.0
         self.reference: ComSample | None = None
-        self._forces: dict[str, np.ndarray] | None = None
-        self._forces_time = -1.0
-        self._geom_force: dict[str, tuple[float, np.ndarray]] = {}  # contact_force's cache
-        self._geom_selection: dict[str, tuple[dict[int, str], np.ndarray]] = {}  # its masks
-        self._foot_yaw: dict[str, float] = {}  # contact name -> latched yaw, in [rad]
-        self._swing_yaw_offset: dict[str, float] = {}  # at lift-off: latched - planned
-        self._toe_off_gates: dict[str, float] = {}  # contact name -> last gate in contact
-        self._hand_cmd: dict[str, np.ndarray] = {}
-        self._press_offset: dict[str, float] = {}  # contact name -> force feedback, [m]
 
     # ------------------------------------------------------------------ measurements
 
@@ -268,75 +201,23 @@ class ClosedLoop:
     def contact_forces(self) -> dict[str, np.ndarray]:
         """Measured force of the world on each contact geom, world frame, in [N].
 
-        Computed once per physics state (the summary's hand forces and the recorder both
-        ask for it at the same instant); the arrays returned are shared: do not modify.
+        Computed once per physics state (:class:`~mcwalk.sim.contact_forces.ContactForces`);
+        the arrays returned are shared: do not modify.
         """
-        if self._forces_time == self.data.time and self._forces is not None:
-            return self._forces
-        self._forces = self._compute_contact_forces()
-        self._forces_time = float(self.data.time)
-        return self._forces
+        return self.forces.all()
 
     def contact_force(self, geom: str) -> np.ndarray:
-        """Measured force of the world on one contact geom, world frame, in [N].
-
-        :meth:`contact_forces`'s sum over that geom's contacts only (a hand's force
-        feedback and the summary's hand forces need no more at each IK tick).
-        """
-        if self._forces_time == self.data.time and self._forces is not None:
-            return self._forces[geom]
-        cached = self._geom_force.get(geom)
-        if cached is not None and cached[0] == self.data.time:
-            return cached[1]
-        selection = self._geom_selection.get(geom)
-        if selection is None:
-            gid = self.model.geom(geom).id
-            mask = np.zeros(self.model.ngeom, dtype=bool)
-            mask[gid] = True
-            selection = self._geom_selection[geom] = ({gid: geom}, mask)
-        force = self._forces_on(*selection)[geom]
-        self._geom_force[geom] = (float(self.data.time), force)
-        return force
-
-    def _compute_contact_forces(self) -> dict[str, np.ndarray]:
-        return self._forces_on(self._limb_geom_names, self._limb_geom)
-
-    def _forces_on(self, names: dict[int, str], mask: np.ndarray) -> dict[str, np.ndarray]:
-        """The world's force on each geom of ``names`` (id -> name), in [N].
-
-        Summed in contact order over the contacts that ``mask`` (per geom id) selects.
-        """
-        out = {name: np.zeros(3) for name in names.values()}
-        if self.data.ncon == 0:
-            return out
-        contacts = self.data.contact
-        pairs, frames = contacts.geom, contacts.frame  # (ncon, 2), (ncon, 9)
-        wrench = np.zeros(6)
-        for i in np.flatnonzero(mask[pairs].any(axis=1)):
-            g1, g2 = int(pairs[i, 0]), int(pairs[i, 1])
-            mujoco.mj_contactForce(self.model, self.data, int(i), wrench)
-            force = frames[i].reshape(3, 3).T @ wrench[:3]  # on geom2 from geom1, world
-            if g2 in names:
-                out[names[g2]] += force
-            if g1 in names:
-                out[names[g1]] -= force
-        return out
+        """Measured force of the world on one contact geom, world frame, in [N]."""
+        return self.forces.on(geom)
 
     # ------------------------------------------------------------------ control
-
-    def in_flight(self, t: float) -> bool:
-        """Whether the contact plan has no foot active at ``t`` (a jump's flight).
-
-        From :attr:`flight_intervals`, sampled on the physics steps where the loop runs.
-        """
-        return any(start <= t < end for start, end in self.flight_intervals)
 
     def _ballistic_reference(self, t: float) -> ComSample | None:
         """The reference from the plan's ballistic arc around a flight (or ``None``)."""
         plan = self.mpc.plan
         if plan is None or not self.options.ballistic_reference:
             return None
-        return ballistic_reference(plan, t, self.flight_intervals,
+        return ballistic_reference(plan, t, self.flights.intervals,
                                    np.asarray(self.scenario.gravity, dtype=float))
 
     def com_reference(self, t: float) -> ComSample:
@@ -357,66 +238,27 @@ class ClosedLoop:
                          velocity=(1.0 - w) * old.velocity + w * ref.velocity,
                          acceleration=(1.0 - w) * old.acceleration + w * ref.acceleration)
 
-    def flight_ahead(self, t: float, window: float) -> bool:
-        """Whether a planned flight is under way at ``t`` or starts within ``window``."""
-        return any(start - window <= t < end for start, end in self.flight_intervals)
-
-    def _flight_mode(self, t: float) -> str | None:
-        """``"flight"``, ``"landing"`` or ``None`` (see ``landing_deceleration``)."""
-        if self.options.landing_deceleration <= 0.0:
-            return "flight" if self.in_flight(t) else None
-        dt = self.scenario.dt
-        for k, (start, end) in enumerate(self.flight_intervals):
-            if t < start - dt:
-                return None
-            state = self._flight_state.setdefault(k, {"airborne": False, "until": -1.0})
-            if "touchdown" in state:
-                if t < state["until"]:
-                    return "landing"
-                continue  # landed: this flight is over
-            touching = self._touching()
-            if not touching:
-                state.setdefault("left", t)
-                # A contact lost for a few ticks during the push-off is not a take-off.
-                state["airborne"] = t - state["left"] >= MIN_FLIGHT_S
-            elif not state["airborne"]:
-                state.pop("left", None)
-            else:
-                self._touchdown = (t, float(self.com[2]), float(self.com_vel[2]))
-                state["touchdown"] = True
-                state["until"] = float(np.ceil((max(t, end) - 1e-9) / dt) * dt)
-                return "landing"
-            if start <= t < end or (t >= end and state["airborne"]):
-                return "flight"
-            if t < end:
-                return None  # before the take-off
-        return None
-
-    def _landing_height(self, t: float) -> tuple[float, float]:
-        """The landing's CoM height target and vertical velocity at ``t``."""
-        assert self._touchdown is not None
-        return landing_height(self._touchdown, self.options.landing_deceleration, t)
-
     def ik_targets(self, t: float) -> IkTargets:
         """CoM (reference + DCM correction) and limb targets at time ``t``.
 
-        In flight (see :meth:`in_flight`, and ``landing_deceleration``) there is no CoM
-        task and no DCM correction; the IK's base is held on the measured one, and each
-        foot is commanded ``flight_com_height`` below the measured CoM (never below its
-        swing trajectory), at the horizontal position of its swing trajectory. In a
+        In flight (:meth:`~mcwalk.sim.flight_phases.FlightPhases.mode`, and
+        ``landing_deceleration``) there is no CoM task and no DCM correction; the IK's
+        base is held on the measured one, and each foot is commanded
+        ``flight_com_height`` below the measured CoM (never below its swing trajectory),
+        at the horizontal position of its swing trajectory. In a
         landing the CoM height target is the landing's deceleration profile. In flight and
         just after the touchdown the legs may get a posture cost of their own
         (``flight_leg_posture_cost``).
         """
         ref = self.reference = self.com_reference(t)
-        mode = self._flight_mode(t)
+        mode = self.flights.mode(t, self.forces.touching, self.com, self.com_vel)
         if mode == "landing":
-            z, vz = self._landing_height(t)
+            z, vz = self.flights.landing_height(t)
             ref = replace(ref, position=np.array([ref.position[0], ref.position[1], z]),
                           velocity=np.array([ref.velocity[0], ref.velocity[1], vz]))
             self.reference = ref
-        limbs = self._limb_targets(t, in_flight=mode == "flight")
-        leg_posture = self._flight_leg_posture(t, mode)
+        limbs = self.limb_targets.at(t, mode == "flight", self.com)
+        leg_posture = self.flights.leg_posture(t, mode)
         if mode == "flight":
             self.com_target = ref.position.copy()
             return IkTargets(com=self.com_target, limbs=limbs, torso_yaw=0.0,
@@ -439,16 +281,6 @@ class ClosedLoop:
         self.com_target = target
         return IkTargets(com=target, limbs=limbs, torso_yaw=0.0, leg_posture_cost=leg_posture)
 
-    def _flight_leg_posture(self, t: float, mode: str | None) -> float | None:
-        """The IK's leg posture cost now (``flight_leg_posture_cost``), or ``None``."""
-        o = self.options
-        if o.flight_leg_posture_cost is None:
-            return None
-        if mode == "flight" or (self._touchdown is not None
-                                and t - self._touchdown[0] < o.flight_leg_posture_time):
-            return o.flight_leg_posture_cost
-        return None
-
     def _settle_offset(self) -> np.ndarray:
         """The settle time's CoM target offset (see ``settle_com_offset_tau``), in [m]."""
         o = self.options
@@ -458,139 +290,12 @@ class ClosedLoop:
         self._com_offset += w * (gap - self._com_offset)
         return np.clip(self._com_offset, -o.settle_com_offset_max, o.settle_com_offset_max)
 
-    def _limb_targets(self, t: float, in_flight: bool) -> dict[str, LimbTarget | None]:
-        """Every contact site's target at ``t``.
-
-        The limb trajectories; then in flight the feet held ``flight_com_height`` below the
-        measured CoM, else the latched foot yaw (``foot_yaw_latch_force``); and the hands'
-        speed limit (``hand_max_speed``) and force feedback (``hand_force_target``).
-        """
-        o = self.options
-        if in_flight:  # airborne: each foot latches its yaw again when it lands
-            self._foot_yaw.clear()
-            self._swing_yaw_offset.clear()
-        limbs: dict[str, LimbTarget | None] = {}
-        for contact in self.scenario.contact_plan.contacts:
-            site = self.names.CONTACT_SITE_OF[contact.name]
-            limb = self.limbs.target(contact, t, self._toe_off_gate(contact, t))
-            if limb is not None and contact.kind == "rectangle":
-                if in_flight:
-                    position = limb.position.copy()
-                    position[2] = max(position[2], self.com[2] - o.flight_com_height)
-                    limb = replace(limb, position=position)
-                elif o.foot_yaw_latch_force is not None:
-                    limb = self._latch_foot_yaw(contact.name, limb)
-            if contact.kind == "point" and o.hand_max_speed > 0.0:
-                limb = self._rate_limited(site, limb)
-            if contact.kind == "point" and o.hand_force_target > 0.0:
-                limb = self._force_regulated(contact, limb, t)
-            limbs[site] = limb
-        return limbs
-
-    def _latch_foot_yaw(self, name: str, limb: LimbTarget) -> LimbTarget:
-        """A landed foot's target keeps the yaw it landed with.
-
-        A foot on the ground cannot be turned by its position servos: commanding it back
-        to the planned yaw after it landed a few degrees off twists the stance leg against
-        the floor's friction, and the hip-yaw servos turn the body instead. So once the
-        plan has the foot in contact and its measured normal force exceeds
-        ``foot_yaw_latch_force``, its orientation target keeps the planned surface normal
-        and the measured yaw; in the next swing the offset to the planned yaw is blended
-        out with the swing's minimum-jerk profile.
-        """
-        planned_yaw = float(np.arctan2(limb.rotation[1, 0], limb.rotation[0, 0]))
-        if not limb.in_contact:
-            if name in self._foot_yaw:  # lift-off
-                offset = self._foot_yaw.pop(name) - planned_yaw
-                self._swing_yaw_offset[name] = float(np.arctan2(np.sin(offset), np.cos(offset)))
-            offset = self._swing_yaw_offset.get(name, 0.0)
-            if offset == 0.0:
-                return limb
-            w = 1.0 if limb.swing_phase is None else smoothstep(limb.swing_phase)
-            if w >= 1.0:
-                self._swing_yaw_offset.pop(name, None)
-                return limb
-            yaw = planned_yaw + (1.0 - w) * offset
-            return replace(limb, rotation=rotation_from_normal(limb.rotation[:, 2], yaw))
-        if name not in self._foot_yaw:
-            self._swing_yaw_offset.pop(name, None)
-            force = self.contact_forces().get(name)
-            threshold = self.options.foot_yaw_latch_force or 0.0
-            if force is None or force @ limb.rotation[:, 2] < threshold:
-                return limb
-            site = self.data.site_xmat[self.model.site(self.names.CONTACT_SITE_OF[name]).id]
-            self._foot_yaw[name] = float(np.arctan2(site[3], site[0]))
-        return replace(limb, rotation=rotation_from_normal(limb.rotation[:, 2],
-                                                           self._foot_yaw[name]))
-
-    def _toe_off_gate(self, contact: Contact, t: float) -> float:
-        """The fraction of a foot's planned heel lift allowed now (``toe_off_com_margin``).
-
-        1 once the measured CoM is ahead of the foot's toe edge (along the foot's x axis),
-        0 while it is ``toe_off_com_margin`` or more behind it, minimum jerk in between:
-        a heel lifted while the CoM is behind the toe leaves the CoM behind the support.
-        In the swing that follows, the gate keeps its value at lift-off, so that the swing
-        starts from the heel lift commanded last (the planned full lift would be a jump of
-        the foot's target in one IK step).
-        """
-        margin = self.options.toe_off_com_margin
-        if margin is None or contact.kind != "rectangle":
-            return 1.0
-        phase = contact.active_phase(min(t, self.scenario.duration), self.scenario.duration)
-        if phase is None:
-            return self._toe_off_gates.get(contact.name, 1.0)
-        axis = phase.rotation[:, 0]
-        toe = phase.position + self.limbs.options.toe_off_pivot * axis
-        ahead = float((self.com - toe) @ axis)
-        gate = smoothstep(1.0 + ahead / margin)
-        self._toe_off_gates[contact.name] = gate
-        return gate
-
-    def _rate_limited(self, site: str, limb: LimbTarget | None) -> LimbTarget | None:
-        """``limb`` moved from the previous target at most ``hand_max_speed``.
-
-        A new target (after none) starts at the site's measured position.
-        """
-        if limb is None:
-            self._hand_cmd.pop(site, None)
-            return None
-        previous = self._hand_cmd.get(site)
-        if previous is None:
-            previous = self.data.site_xpos[self.model.site(site).id].copy()
-        step = limb.position - previous
-        reach = self.options.hand_max_speed * self.options.ik_period
-        norm = float(np.linalg.norm(step))
-        position = limb.position.copy() if norm <= reach else previous + step * (reach / norm)
-        self._hand_cmd[site] = position
-        return replace(limb, position=position)
-
-    def _force_regulated(self, contact: Contact, limb: LimbTarget | None,
-                         t: float) -> LimbTarget | None:
-        """During ``contact``'s phase, ``limb`` moved along the normal by the force feedback.
-
-        The offset (:func:`hand_press_offset`, from the normal force measured now) starts
-        at 0 with each phase and is dropped after it.
-        """
-        phase = contact.active_phase(t, self.scenario.duration)
-        if limb is None or phase is None or not limb.in_contact:
-            self._press_offset.pop(contact.name, None)
-            return limb
-        o = self.options
-        normal = phase.unit_normal
-        force = float(self.contact_force(contact.name) @ normal)
-        offset = hand_press_offset(self._press_offset.get(contact.name, 0.0), force,
-                                   o.hand_force_target, o.hand_force_gain, o.ik_period,
-                                   o.hand_force_max_offset)
-        self._press_offset[contact.name] = offset
-        return LimbTarget(limb.position - offset * normal, limb.rotation, limb.in_contact,
-                          limb.swing_phase)
-
     def mpc_tick(self) -> MpcUpdate:
         """Solve the MPC from the measured CoM."""
         start = time.perf_counter()
         self._previous_plan, self._tick_time = self.mpc.plan, self.t
         position, velocity = self.com.copy(), self.com_vel_filtered.copy()
-        landed = bool(self.flight_intervals) and self.t >= self.flight_intervals[-1][1]
+        landed = self.flights.landed(self.t)
         if self.options.height_from_plan and self.mpc.plan is not None and not landed:
             ref = self.mpc.reference(self.t)
             position[2], velocity[2] = ref.position[2], ref.velocity[2]
@@ -621,7 +326,7 @@ class ClosedLoop:
         self.data.ctrl[:] = self.qpos_cmd[self.qadr]
         window = self.options.feedforward_window
         if self.options.velocity_feedforward > 0.0 and (
-                window <= 0.0 or self.flight_ahead(self.t, window)):
+                window <= 0.0 or self.flights.ahead(self.t, window)):
             self.data.ctrl[:] += (self.options.velocity_feedforward * self.damping_time
                                   * self.qd_cmd)
         elapsed = time.perf_counter() - start
@@ -687,28 +392,7 @@ class ClosedLoop:
         torso = self.data.xmat[self.model.body(self.names.TORSO_BODY).id].reshape(3, 3)
         yaw = float(np.degrees(np.arctan2(torso[1, 0], torso[0, 0])))
         m.max_torso_yaw_deg = max(m.max_torso_yaw_deg, abs(yaw))
-        self._track_flight()
-
-    def _touching(self) -> bool:
-        """Whether a sole or a hand geom is in contact with the world (MuJoCo contacts)."""
-        return self.data.ncon > 0 and bool(self._limb_geom[self.data.contact.geom].any())
-
-    def _track_flight(self) -> None:
-        """Intervals with no sole or hand in contact, sampled at every IK tick.
-
-        An interval runs from the first contact-free sample to the last one (a lower bound
-        of the true flight, to within one IK period); it is closed by the next sample in
-        contact, or by the end of the run.
-        """
-        m = self.metrics
-        if self._touching():
-            if m.flight_start is not None:
-                m.flights.append((m.flight_start, self._last_free))
-                m.flight_start = None
-            return
-        if m.flight_start is None:
-            m.flight_start = self.t
-        self._last_free = self.t
+        m.track_flight(self.t, self.forces.touching())
 
     # ------------------------------------------------------------------ run
 
@@ -746,9 +430,7 @@ class ClosedLoop:
             mujoco.mj_step(self.model, self.data)
             self.metrics.physics_s += time.perf_counter() - start
         self.measure()
-        if self.metrics.flight_start is not None:  # still in the air at the end (or a fall)
-            self.metrics.flights.append((self.metrics.flight_start, self._last_free))
-            self.metrics.flight_start = None
+        self.metrics.close_flight()  # still in the air at the end (or a fall)
         wall = time.perf_counter() - wall_start
         return self.summary(wall)
 
@@ -763,13 +445,6 @@ class ClosedLoop:
             site = self.model.site(self.names.CONTACT_SITE_OF[contact.name]).id
             final_feet.append(float(np.linalg.norm(self.data.site_xpos[site]
                                                    - contact.phases[-1].position)))
-
-        def pct(values: list[float]) -> dict[str, float]:
-            if not values:
-                return {"p50": 0.0, "p99": 0.0, "max": 0.0}
-            v = np.asarray(values)
-            return {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)),
-                    "max": float(v.max())}
 
         sim_time = self.t
         accepted = [u.plan.stats.qp_solves for u in self.mpc.updates if u.ok]
@@ -786,10 +461,10 @@ class ClosedLoop:
             "mpc_failures": self.mpc.failures,
             "mpc_unbalanced": self.mpc.unbalanced,
             "mpc_overruns": self.mpc.overruns,
-            "mpc_solve_ms": pct(m.mpc_ms),
+            "mpc_solve_ms": percentiles(m.mpc_ms),
             # Convex subproblems per accepted tick (AQP's QPs, FPP-SCA's successions), mean.
             "mpc_subproblems_mean": float(np.mean(accepted)) if accepted else 0.0,
-            "ik_solve_ms": pct(m.ik_ms),
+            "ik_solve_ms": percentiles(m.ik_ms),
             "com_tracking_rmse_m": float(np.sqrt(np.mean(np.square(m.com_errors))))
             if m.com_errors else 0.0,
             "final_com_error_m": float(np.linalg.norm(self.com_true - final_com)),
@@ -801,7 +476,7 @@ class ClosedLoop:
             "robot_variant": self.variant.name,
             "longest_flight_s": max((b - a for a, b in m.flights), default=0.0),
             "flights_s": [[a, b] for a, b in m.flights if b - a >= 0.02],
-            "hand_force": {name: _hand_force_summary(rows)
+            "hand_force": {name: hand_force_summary(rows)
                            for name, rows in m.hand_force.items() if rows},
             "wall_split_s": {"physics": m.physics_s, "ik": m.ik_s, "mpc": m.mpc_s,
                              "other": max(wall_time_s - m.physics_s - m.ik_s - m.mpc_s, 0.0)},

@@ -92,12 +92,13 @@ class LoopOptions:
             trade it against the CoM's horizontal position.
         landing_deceleration: If > 0, a measured touchdown after a planned flight (the
             first IK tick with a sole in contact once the robot has been airborne for at
-            least ``MIN_FLIGHT_S``) starts a landing: the IK's CoM height target
-            decelerates from the measured height and vertical velocity at this rate, in
-            [m/s^2], to rest, until the first MPC tick at or after both the touchdown and
-            the planned end of the flight. A robot still in the air at the planned end
-            stays in flight mode until it touches down. Without it (0) the IK follows the
-            plan from its planned landing instant, whatever the real one.
+            least :data:`~mcwalk.sim.flight_phases.MIN_FLIGHT_S`) starts a landing: the
+            IK's CoM height target decelerates from the measured height and vertical
+            velocity at this rate, in [m/s^2], to rest, until the first MPC tick at or
+            after both the touchdown and the planned end of the flight. A robot still in
+            the air at the planned end stays in flight mode until it touches down. Without
+            it (0) the IK follows the plan from its planned landing instant, whatever the
+            real one.
         flight_leg_posture_cost: If set, the IK's posture cost of the leg joints (towards
             ``half_sitting``) in flight (see ``flight_com_height``) and for
             ``flight_leg_posture_time`` after the measured touchdown (which
@@ -123,7 +124,7 @@ class LoopOptions:
         foot_yaw_latch_force: A foot the plan has in contact, once its measured normal
             force exceeds this [N], is held at the yaw it landed with (``None``, the
             default: always at the planned yaw); see
-            :meth:`mcwalk.sim.loop.ClosedLoop._latch_foot_yaw`.
+            :meth:`mcwalk.sim.limb_targets.LimbTargets._latch_foot_yaw`.
             Off by default: at 50 N it made the undisturbed ``walk`` with AQP a little
             better (torso yaw 7.1 -> 6.6 deg, worst foot 1.2 -> 0.8 cm) but 4 pushes of
             the robustness campaign that AQP survives without it made the robot fall.
@@ -131,7 +132,7 @@ class LoopOptions:
             heel only as the measured CoM comes within this distance of the foot's toe
             edge, in [m]: none while the CoM is this far or further behind it, the full
             planned lift once it is ahead; see
-            :meth:`mcwalk.sim.loop.ClosedLoop._toe_off_gate`. Only the foot's pose is
+            :meth:`mcwalk.sim.limb_targets.LimbTargets.toe_off_gate`. Only the foot's pose is
             gated: the planner (``toe_off_support``, ``toe_off_reach``) sees the toe-off
             over its whole interval, and the swing after it starts from the full planned
             lift (a heel held down is lifted at once at the lift-off).
@@ -164,7 +165,7 @@ class LoopOptions:
             phase, in [N]: its target is moved along the surface normal by an offset that
             grows into the surface at ``hand_force_gain`` times the force deficit (and
             backs off when the force exceeds it; see
-            :func:`mcwalk.sim.loop.hand_press_offset`). 0 (default): the fixed
+            :func:`mcwalk.sim.limb_targets.hand_press_offset`). 0 (default): the fixed
             ``press_depth`` alone, which the real hand, lagging the IK's floating base
             (re-anchored at ``anchor_rate``) as the body moves, does not keep on the wall.
         hand_force_gain: Rate of that offset per newton of force error, in [m/(N s)].

@@ -225,7 +225,7 @@ def test_one_geoms_contact_force_is_the_sum_over_all_contacts() -> None:
     loop = ClosedLoop(load_run_scenario("walk"), "aqp")
     for _ in range(100):  # 0.2 s: the feet settle on the floor
         mujoco.mj_step(loop.model, loop.data)
-    every = loop._compute_contact_forces()
+    every = loop.forces.compute_all()
     for geom in ("left_foot", "right_foot", "right_hand"):
         np.testing.assert_array_equal(loop.contact_force(geom), every[geom])
     assert every["left_foot"][2] > 100.0 and not every["right_hand"].any()

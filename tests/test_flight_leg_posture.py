@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import mujoco
 import numpy as np
 import pytest
 
 from mcwalk.controller.scenario import load_run_scenario
 from mcwalk.controller.wbik import IkOptions, IkTargets, WholeBodyIk
-from mcwalk.sim.loop import ClosedLoop
+from mcwalk.sim.flight_phases import FlightPhases
 from mcwalk.sim.loop_options import LoopOptions, loop_options_for
 
 
@@ -40,9 +38,10 @@ def test_leg_posture_cost_sets_the_leg_joints_for_that_step_only() -> None:
     np.testing.assert_array_equal(ik.posture_task.cost, plain)
 
 
-def _loop(options: LoopOptions, touchdown: float | None) -> SimpleNamespace:
-    return SimpleNamespace(options=options,
-                           _touchdown=None if touchdown is None else (touchdown, 0.6, -1.5))
+def _flights(options: LoopOptions, touchdown: float | None) -> FlightPhases:
+    flights = FlightPhases([(2.0, 2.26)], 0.1, options)
+    flights.touchdown = None if touchdown is None else (touchdown, 0.6, -1.5)
+    return flights
 
 
 @pytest.mark.parametrize("mode,t,touchdown,expected", [
@@ -54,12 +53,12 @@ def _loop(options: LoopOptions, touchdown: float | None) -> SimpleNamespace:
 def test_flight_leg_posture_in_flight_and_just_after_the_touchdown(
         mode: str | None, t: float, touchdown: float | None, expected: float | None) -> None:
     options = LoopOptions(flight_leg_posture_cost=5.0, flight_leg_posture_time=0.3)
-    got = ClosedLoop._flight_leg_posture(_loop(options, touchdown), t, mode)  # type: ignore[arg-type]
+    got = _flights(options, touchdown).leg_posture(t, mode)
     assert got == expected
 
 
 def test_flight_leg_posture_is_off_by_default_and_in_the_walk() -> None:
     assert LoopOptions().flight_leg_posture_cost is None
     assert loop_options_for(load_run_scenario("walk"), "aqp").flight_leg_posture_cost is None
-    got = ClosedLoop._flight_leg_posture(_loop(LoopOptions(), 2.0), 2.1, "flight")  # type: ignore[arg-type]
+    got = _flights(LoopOptions(), 2.0).leg_posture(2.1, "flight")
     assert got is None

@@ -9,7 +9,8 @@ import pytest
 from mcwalk.controller.scenario import load_run_scenario
 from mcwalk.controller.wbik import IkOptions, IkTargets, WholeBodyIk
 from mcwalk.errors import InputError
-from mcwalk.sim.loop import ClosedLoop, hand_press_offset
+from mcwalk.sim.limb_targets import hand_press_offset
+from mcwalk.sim.loop import ClosedLoop
 from mcwalk.sim.loop_options import LoopOptions, loop_options_for
 
 
@@ -88,19 +89,19 @@ def test_force_feedback_moves_the_hand_target_into_the_wall_during_the_phase() -
     plain = loop.limbs.target(hand, 2.0)
     assert plain is not None and plain.in_contact
     # The robot stands at its start, far from the wall: no force on the hand.
-    first = loop._limb_targets(2.0, in_flight=False)["right_hand"]
-    second = loop._limb_targets(2.004, in_flight=False)["right_hand"]
+    first = loop.limb_targets.at(2.0, False, loop.com)["right_hand"]
+    second = loop.limb_targets.at(2.004, False, loop.com)["right_hand"]
     assert first is not None and second is not None
     step = 0.01 * 50.0 * loop.options.ik_period
     np.testing.assert_allclose(first.position, plain.position - step * normal, atol=1e-12)
     np.testing.assert_allclose(second.position, plain.position - 2 * step * normal,
                                atol=1e-12)
     # Outside the phase: the plain target, and the offset starts again from 0.
-    after = loop._limb_targets(2.7, in_flight=False)["right_hand"]
+    after = loop.limb_targets.at(2.7, False, loop.com)["right_hand"]
     expected = loop.limbs.target(hand, 2.7)
     assert after is not None and expected is not None
     np.testing.assert_allclose(after.position, expected.position, atol=1e-12)
-    assert "right_hand" not in loop._press_offset
+    assert "right_hand" not in loop.limb_targets.press_offset
 
 
 def _hand_near_the_wall(pad: float, gap: float) -> tuple[int, float]:

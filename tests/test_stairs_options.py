@@ -240,8 +240,9 @@ def test_the_toe_off_gate_keeps_its_lift_off_value_through_the_swing() -> None:
     right = scenario.contact_plan.contacts[1]  # toe edge at x = 0.1415 m until 1.9 s
     margin = loop.options.toe_off_com_margin
     assert margin is not None
-    loop.com = np.array([0.1415 - 0.5 * margin, 0.0, 0.7])  # halfway into the gate
-    assert loop._toe_off_gate(right, 1.85) == pytest.approx(0.5)
-    loop.com = np.array([0.0, 0.0, 0.7])  # in the swing the gate no longer looks
-    assert loop._toe_off_gate(right, 2.0) == pytest.approx(0.5)
-    assert loop._toe_off_gate(right, 1.85) == 0.0  # in contact again: the CoM decides
+    gate = loop.limb_targets.toe_off_gate
+    halfway = np.array([0.1415 - 0.5 * margin, 0.0, 0.7])  # the CoM halfway into the gate
+    assert gate(right, 1.85, halfway) == pytest.approx(0.5)
+    behind = np.array([0.0, 0.0, 0.7])  # in the swing the gate no longer looks
+    assert gate(right, 2.0, behind) == pytest.approx(0.5)
+    assert gate(right, 1.85, behind) == 0.0  # in contact again: the CoM decides
