@@ -86,7 +86,9 @@ class FlightPhases:
             else:
                 self.touchdown = (t, float(com[2]), float(com_vel[2]))
                 state["touchdown"] = True
-                state["until"] = float(np.ceil((max(t, end) - 1e-9) / dt) * dt)
+                # The MPC tick's time as the loop computes it (a multiple of dt, rounded:
+                # ceil(23.6) * 0.1 is 2.4000000000000004, past the tick at 2.4 s).
+                state["until"] = round(float(np.ceil((max(t, end) - 1e-9) / dt) * dt), 9)
                 return "landing"
             if start <= t < end or (t >= end and state["airborne"]):
                 return "flight"

@@ -31,8 +31,8 @@ def test_a_landing_starts_at_the_measured_touchdown_and_ends_on_an_mpc_tick() ->
                (2.0, False),   # the planned flight
                (2.35, False),  # still in the air after its planned end: flight
                (2.36, True),   # touchdown
-               (2.39, True),   # landing until the next MPC tick, 2.4 s
-               (2.41, True)]   # (at 2.4 s itself too: until = ceil(23.6) * 0.1 > 2.4)
+               (2.39, True),   # landing until the next MPC tick
+               (2.4, True)]    # the tick (ceil(23.6) * 0.1 is 2.4000000000000004)
     assert _modes(flights, samples) == [None, None, "flight", "flight", "landing",
                                         "landing", None]
     assert flights.touchdown == (2.36, pytest.approx(0.7), pytest.approx(-1.2))
