@@ -142,6 +142,9 @@ class LimbMotionOptions:
             half of its 0.283 m length).
         toe_off_min_lead: How far ahead the other foot's placement must be for a toe-off,
             in [m].
+        approach_press: If true, a hand's approach ends at the phase's pressing depth
+            (``press_depth`` into the surface) instead of at the surface, so that its target
+            is continuous at the phase start and the hand touches before it (off by default).
     """
 
     lift_height: float = 0.05
@@ -158,6 +161,7 @@ class LimbMotionOptions:
     toe_off_pitch: float = 0.0
     toe_off_pivot: float = 0.1415
     toe_off_min_lead: float = 0.1
+    approach_press: bool = False
 
     def __post_init__(self) -> None:
         if not (0.0 < self.rise_end <= self.descent_start < 1.0
@@ -292,6 +296,8 @@ class LimbMotion:
                 if t <= phase.start:  # approaching: from standoff to touching
                     s = smoothstep((t - phase.start + o.approach_time) / o.approach_time)
                     off = o.hand_radius + o.standoff * (1.0 - s)
+                    if o.approach_press:
+                        off -= o.press_depth * s
                 else:  # backing off
                     s = smoothstep((t - phase.end) / o.approach_time)
                     off = o.hand_radius + o.standoff * s

@@ -39,6 +39,8 @@ class IkOptions:
             lifts a swing foot with the swing leg only: at the feet's cost, when the swing
             leg's joints reach their velocity limits, it lifts the foot by raising the
             whole body (it extends the stance knee and the CoM leaves its target).
+        swing_foot_orientation_cost: Orientation cost of a swinging foot, in [cost]/[rad]
+            (``None``: ``foot_orientation_cost``).
         hand_position_cost: Hand task position cost, in [cost]/[m].
         hand_orientation_cost: Cost on the direction of the forearm (rotations about the
             hand's own x axis are free), in [cost]/[rad].
@@ -69,6 +71,7 @@ class IkOptions:
     foot_position_cost: float = 30.0
     foot_orientation_cost: float = 10.0
     swing_foot_position_cost: float | None = None
+    swing_foot_orientation_cost: float | None = None
     hand_position_cost: float = 30.0
     hand_orientation_cost: float = 0.0
     torso_orientation_cost: float = 2.0
@@ -250,7 +253,7 @@ class WholeBodyIk:
         root = model.body(int(model.jnt_bodyid[0])).name
         self.base_task = mink.FrameTask(root, "body", position_cost=1e3, orientation_cost=1e3,
                                         gain=1.0)
-        self._limb_kind: dict[str, tuple[bool, float]] = {}
+        self._limb_kind: dict[str, tuple[bool, float, float]] = {}
         self._limb_target: dict[str, tuple[bytes, bytes, mink.SO3]] = {}  # by their bytes
         self._torso_yaw: float | None = None  # the yaw of the torso task's current target
         self.posture_task.set_target(np.array(posture, dtype=float))
@@ -314,12 +317,15 @@ class WholeBodyIk:
             swing_cost = o.swing_foot_position_cost
             foot_cost = (swing_cost if is_foot and not target.in_contact
                          and swing_cost is not None else o.foot_position_cost)
-            kind = (is_foot, foot_cost)
+            swing_rot = o.swing_foot_orientation_cost
+            rot_cost = (swing_rot if is_foot and not target.in_contact
+                        and swing_rot is not None else o.foot_orientation_cost)
+            kind = (is_foot, foot_cost, rot_cost)
             if self._limb_kind.get(name) != kind:  # set costs only when they change
                 self._limb_kind[name] = kind
                 if is_foot:
                     task.set_position_cost(foot_cost)
-                    task.set_orientation_cost(o.foot_orientation_cost)
+                    task.set_orientation_cost(rot_cost)
                 else:
                     task.set_position_cost(o.hand_position_cost)
                     task.set_orientation_cost([0.0, o.hand_orientation_cost,

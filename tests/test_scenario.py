@@ -124,3 +124,18 @@ def test_invalid_toml(tmp_path: Path) -> None:
     path.write_text("name = \n")
     with pytest.raises(ScenarioError, match="TOML"):
         load_scenario(str(path))
+
+
+def test_the_stairs_ramp_diagnostics_keep_stairs_hands_contact_sequence() -> None:
+    from mcwalk.controller.scenario import load_run_scenario
+
+    ramp = Path(__file__).resolve().parents[1] / "docs" / "stairs-ramp"
+    stairs = load_run_scenario("stairs-hand")
+    timing = [(c.name, [(p.start, p.end) for p in c.phases])
+              for c in stairs.contact_plan.contacts]
+    for name, height in (("aqp_5cm.toml", 0.05), ("fpp-sca_2.5cm.toml", 0.025)):
+        scenario = load_run_scenario(str(ramp / name))
+        assert [(c.name, [(p.start, p.end) for p in c.phases])
+                for c in scenario.contact_plan.contacts] == timing
+        left = scenario.contact_plan.contacts[0]
+        assert [p.position[2] for p in left.phases] == pytest.approx([0.0, height, 2 * height])
