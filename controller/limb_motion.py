@@ -10,6 +10,7 @@ off; otherwise the IK's posture task holds the arm.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -140,6 +141,8 @@ class LimbMotionOptions:
         toe_off_pitch: The heel lift reached at the end of the toe-off, in [rad].
         toe_off_pivot: Distance from the sole site to the toe edge, in [m] (the real sole:
             half of its 0.283 m length).
+        toe_off_pitch_by_contact: If set, ``toe_off_pitch`` per foot (contact name), in
+            [rad]; a foot not listed uses ``toe_off_pitch`` (default: none).
         toe_off_min_lead: How far ahead the other foot's placement must be for a toe-off,
             in [m].
         approach_press: If true, a hand's approach ends at the phase's pressing depth
@@ -161,6 +164,7 @@ class LimbMotionOptions:
     toe_off_pitch: float = 0.0
     toe_off_pivot: float = 0.1415
     toe_off_min_lead: float = 0.1
+    toe_off_pitch_by_contact: Mapping[str, float] | None = None
     approach_press: bool = False
 
     def __post_init__(self) -> None:
@@ -186,6 +190,11 @@ class LimbMotion:
     def __init__(self, plan: ContactPlan, options: LimbMotionOptions | None = None) -> None:
         self.plan = plan
         self.options = o = options or LimbMotionOptions()
+        names = [c.name for c in plan.contacts]
+        unknown = sorted(set(o.toe_off_pitch_by_contact or {}) - set(names))
+        if unknown:
+            raise InputError(f"toe_off_pitch_by_contact: no contact '{unknown[0]}'. "
+                             f"Available contacts: {', '.join(names)}")
         self._toe_off: frozenset[tuple[str, int]] = (
             toe_off_phases(plan, o.toe_off_min_lead) if o.toe_off_time > 0.0 else frozenset())
         # Each hand phase's hand frame, built once (at the IK's rate it cost a fifth of
@@ -211,7 +220,10 @@ class LimbMotion:
         index = next(i for i, p in enumerate(contact.phases) if p is phase)
         if (contact.name, index) not in self._toe_off:
             return 0.0
-        return o.toe_off_pitch * smoothstep((t - phase.end + o.toe_off_time) / o.toe_off_time)
+        pitch = o.toe_off_pitch
+        if o.toe_off_pitch_by_contact is not None:
+            pitch = o.toe_off_pitch_by_contact.get(contact.name, pitch)
+        return pitch * smoothstep((t - phase.end + o.toe_off_time) / o.toe_off_time)
 
     def _foot(self, contact: Contact, t: float, toe_off_scale: float = 1.0) -> LimbTarget:
         duration = self.plan.duration

@@ -196,6 +196,27 @@ def test_toe_off_lifts_the_heel_in_contact_then_the_swing_starts_there() -> None
         LimbMotionOptions(toe_off_time=-0.1)
 
 
+def test_toe_off_pitch_by_contact_sets_one_foots_heel_lift_and_its_swing_start() -> None:
+    scenario = load_run_scenario("stairs-hand")
+    left, right = scenario.contact_plan.contacts[:2]  # toe-offs at 3.2 s and at 1.9 s
+    motion = LimbMotion(scenario.contact_plan, LimbMotionOptions(
+        toe_off_time=0.4, toe_off_pitch=0.8, toe_off_pitch_by_contact={"left_foot": 0.5}))
+
+    def pitch(contact: Any, t: float) -> float:
+        r = motion.target(contact, t).rotation
+        return float(np.arctan2(-r[2, 0], r[0, 0]))
+
+    assert pitch(right, 1.9 - 1e-6) == pytest.approx(0.8, abs=1e-6)  # not listed
+    assert pitch(left, 3.2 - 1e-6) == pytest.approx(0.5, abs=1e-6)
+    # The left foot's swing starts from its own lift.
+    held, swing = motion.target(left, 3.2 - 1e-6), motion.target(left, 3.2 + 1e-6)
+    np.testing.assert_allclose(held.rotation, swing.rotation, atol=1e-4)
+    np.testing.assert_allclose(held.position, swing.position, atol=1e-5)
+    with pytest.raises(InputError, match="no contact 'left_hand'. Available contacts"):
+        LimbMotion(scenario.contact_plan, LimbMotionOptions(
+            toe_off_pitch_by_contact={"left_hand": 0.5}))
+
+
 def test_toe_off_horizon_moves_the_rear_foot_to_its_toe_and_lets_the_com_rise() -> None:
     from mcwalk.controller.limb_motion import smoothstep, toe_off_phases
     from mcwalk.controller.mpc import toe_off_horizon
