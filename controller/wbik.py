@@ -314,12 +314,12 @@ class WholeBodyIk:
             if target is None:
                 continue
             is_foot = "sole" in name
-            swing_cost = o.swing_foot_position_cost
-            foot_cost = (swing_cost if is_foot and not target.in_contact
-                         and swing_cost is not None else o.foot_position_cost)
-            swing_rot = o.swing_foot_orientation_cost
-            rot_cost = (swing_rot if is_foot and not target.in_contact
-                        and swing_rot is not None else o.foot_orientation_cost)
+            swinging = is_foot and not target.in_contact
+            foot_cost = (o.swing_foot_position_cost if swinging
+                         and o.swing_foot_position_cost is not None else o.foot_position_cost)
+            rot_cost = (o.swing_foot_orientation_cost if swinging
+                        and o.swing_foot_orientation_cost is not None
+                        else o.foot_orientation_cost)
             kind = (is_foot, foot_cost, rot_cost)
             if self._limb_kind.get(name) != kind:  # set costs only when they change
                 self._limb_kind[name] = kind

@@ -198,18 +198,6 @@ class ClosedLoop:
         self.angular_momentum = state.angular_momentum_about_com_in_world
         self.dldt = (self.angular_momentum - previous) / self.options.ik_period
 
-    def contact_forces(self) -> dict[str, np.ndarray]:
-        """Measured force of the world on each contact geom, world frame, in [N].
-
-        Computed once per physics state (:class:`~mcwalk.sim.contact_forces.ContactForces`);
-        the arrays returned are shared: do not modify.
-        """
-        return self.forces.all()
-
-    def contact_force(self, geom: str) -> np.ndarray:
-        """Measured force of the world on one contact geom, world frame, in [N]."""
-        return self.forces.on(geom)
-
     # ------------------------------------------------------------------ control
 
     def _ballistic_reference(self, t: float) -> ComSample | None:
@@ -355,7 +343,7 @@ class ClosedLoop:
             normal = phase.unit_normal
             planned = float(plan.alpha[k, col] * (plan.com[k] - phase.position) @ normal)
             # The hand contacts' geoms are named as the contacts (models.constants).
-            measured = float(self.contact_force(contact.name) @ normal)
+            measured = float(self.forces.on(contact.name) @ normal)
             self.metrics.hand_force.setdefault(contact.name, []).append(
                 (self.t, planned, measured,
                  float(self.needed_contact_force(plan, k, index) @ normal)))

@@ -132,10 +132,10 @@ class LoopOptions:
             heel only as the measured CoM comes within this distance of the foot's toe
             edge, in [m]: none while the CoM is this far or further behind it, the full
             planned lift once it is ahead; see
-            :meth:`mcwalk.sim.limb_targets.LimbTargets.toe_off_gate`. Only the foot's pose is
-            gated: the planner (``toe_off_support``, ``toe_off_reach``) sees the toe-off
-            over its whole interval, and the swing after it starts from the full planned
-            lift (a heel held down is lifted at once at the lift-off).
+            :meth:`mcwalk.sim.limb_targets.LimbTargets.toe_off_gate`. Only the foot's pose
+            is gated: the planner (``toe_off_support``, ``toe_off_reach``) sees the toe-off
+            over its whole interval; the swing after it starts from the lift commanded at
+            the lift-off (the gate keeps its value through the swing).
         toe_off_support: See :class:`~mcwalk.controller.mpc.MpcOptions` (the planner's
             foot during a toe-off; ``None``: unchanged).
         toe_off_reach: See :class:`~mcwalk.controller.mpc.MpcOptions`, in [m].

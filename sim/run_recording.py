@@ -273,7 +273,7 @@ class RunRecorder:
         if self._state_cache is not None and self._state_cache[0] == t:
             return self._state_cache[1]
         i = view.index(t)
-        measured_by_geom = loop.contact_forces()
+        measured_by_geom = loop.forces.all()
         measured = np.array([measured_by_geom.get(n, np.zeros(3)) for n in self._contact_names])
         sites = loop.data.site_xpos[self._sites]
         state = (i, view.forces[i], measured, sites)

@@ -227,7 +227,7 @@ def test_one_geoms_contact_force_is_the_sum_over_all_contacts() -> None:
         mujoco.mj_step(loop.model, loop.data)
     every = loop.forces.compute_all()
     for geom in ("left_foot", "right_foot", "right_hand"):
-        np.testing.assert_array_equal(loop.contact_force(geom), every[geom])
+        np.testing.assert_array_equal(loop.forces.on(geom), every[geom])
     assert every["left_foot"][2] > 100.0 and not every["right_hand"].any()
 
 
