@@ -122,9 +122,11 @@ def _survival_axes(ax: Any, direction: str) -> None:
     ax.legend(fontsize=7)
 
 
-def _save_survival(plt: Any, fig: Any, axes: Any, title: str, path: Path) -> Path:
+def _save_survival(plt: Any, fig: Any, axes: Any, title: str, path: Path,
+                   ylabel: str = "survival rate") -> Path:
+    """Label each row's first panel, title the figure and save it to ``path``."""
     for row in axes:
-        row[0].set_ylabel("survival rate")
+        row[0].set_ylabel(ylabel)
     fig.suptitle(textwrap.fill(title, 130), fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -192,13 +194,8 @@ def plot_thresholds(thresholds: Sequence[Threshold], path: Path, title: str) -> 
                       rotation=45, fontsize=7)
         ax.set_title(direction)
         ax.legend(fontsize=7)
-    for row in axes:
-        row[0].set_ylabel("threshold / capture-point bound\n(dotted: target)")
-    fig.suptitle(textwrap.fill(title, 130), fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save_survival(plt, fig, axes, title, path,
+                          ylabel="threshold / capture-point bound\n(dotted: target)")
 
 
 def _panels(plt: Any, count: int) -> tuple[Any, Any]:

@@ -110,21 +110,14 @@ def _check_tiny_grid(rows: list[dict[str, str]]) -> None:
         assert float(r["sim_time_s"]) > 0.7
 
 
-def test_a_tiny_grid_with_local_processes(stand: Path, tmp_path: Path) -> None:
-    runner = ProcessRunner(workers=2)
-    table = Table(tmp_path / "runs.csv")
-    try:
-        run_tasks(_tiny_grid(stand), runner, table)
-    finally:
-        runner.close()
-        table.close()
-    _check_tiny_grid(read_table(tmp_path / "runs.csv"))
-
-
-@pytest.mark.skipif(importlib.util.find_spec("ray") is None,
-                    reason="Ray is not installed (pip install 'mcwalk[ray]')")
-def test_the_same_grid_on_ray_local(stand: Path, tmp_path: Path) -> None:
-    runner = RayRunner(workers=2)
+@pytest.mark.parametrize("make_runner", [
+    pytest.param(ProcessRunner, id="local-processes"),
+    pytest.param(RayRunner, id="ray-local", marks=pytest.mark.skipif(
+        importlib.util.find_spec("ray") is None,
+        reason="Ray is not installed (pip install 'mcwalk[ray]')")),
+])
+def test_a_tiny_grid_on_each_runner(make_runner: Any, stand: Path, tmp_path: Path) -> None:
+    runner = make_runner(workers=2)
     table = Table(tmp_path / "runs.csv")
     try:
         run_tasks(_tiny_grid(stand), runner, table)
@@ -219,3 +212,34 @@ def test_sweep_modes_exclude_each_other(capsys: pytest.CaptureFixture[str]) -> N
     assert "exclude each other" in capsys.readouterr().err
     assert main(["sweep", "--neighbours", "--set", "k_dcmm=1"]) == 2
     assert "unknown closed-loop setting 'k_dcmm'" in capsys.readouterr().err
+
+
+def test_the_sweep_figures_render_from_thresholds_and_rows(tmp_path: Path) -> None:
+    import matplotlib.image
+
+    from mcwalk.sim.sweep_plots import (
+        Threshold,
+        plot_survival_from_rows,
+        plot_survival_from_thresholds,
+        plot_thresholds,
+    )
+
+    def cell(planner: str, direction: str, moment: str, kind: str,
+             fell: float | None) -> Threshold:
+        survived = 9.0 if fell is None else fell - 2.0
+        return Threshold("walk", planner, direction, moment, kind, 1.0, survived, fell,
+                         survived if fell is None else fell - 1.0, 17.5, 10.0, 5)
+
+    cells = [cell("aqp", "forward", "ds2@50%", "ds", 12.0),
+             cell("aqp", "forward", "ss2@50%", "ss", None),
+             cell("fpp-sca", "lateral", "ds2@50%", "ds", 8.0)]
+    rows = [{"direction": "forward", "planner": "aqp", "phase": "ds2", "impulse_ns": j,
+             "fell": str(j > 10.0), "error": ""} for j in (5.0, 10.0, 15.0)]
+    written = [plot_thresholds(cells, tmp_path / "thresholds.png", "thresholds"),
+               plot_survival_from_thresholds(cells, tmp_path / "bisect.png", "bisect"),
+               plot_survival_from_rows(rows, tmp_path / "grid.png", "grid")]
+    for path in written:
+        image = matplotlib.image.imread(path)
+        # Two direction panels side by side (one for the rows) at 110 dpi: wider than tall.
+        assert image.ndim == 3 and image.shape[1] > image.shape[0] > 100
+        assert image[..., :3].std() > 0.01  # not a blank canvas
