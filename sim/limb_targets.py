@@ -10,8 +10,8 @@ lives here.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
-from types import ModuleType
 
 import mujoco
 import numpy as np
@@ -48,14 +48,15 @@ class LimbTargets:
         model: The MuJoCo model.
         data: Its data (the sites' measured poses).
         forces: The measured contact forces.
-        names: :mod:`mcwalk.models.constants` (the contacts' site names).
+        site_of: Contact name -> the name of its site in the model
+            (:data:`mcwalk.models.constants.CONTACT_SITE_OF`).
     """
 
     def __init__(self, scenario: Scenario, options: LoopOptions, limbs: LimbMotion,
                  model: mujoco.MjModel, data: mujoco.MjData, forces: ContactForces,
-                 names: ModuleType) -> None:
+                 site_of: Mapping[str, str]) -> None:
         self.scenario, self.options, self.limbs = scenario, options, limbs
-        self._model, self._data, self._forces, self._names = model, data, forces, names
+        self._model, self._data, self._forces, self._site_of = model, data, forces, site_of
         self._foot_yaw: dict[str, float] = {}  # contact name -> latched yaw, in [rad]
         self._swing_yaw_offset: dict[str, float] = {}  # at lift-off: latched - planned
         self._toe_off_gates: dict[str, float] = {}  # contact name -> last gate in contact
@@ -76,7 +77,7 @@ class LimbTargets:
             self._swing_yaw_offset.clear()
         limbs: dict[str, LimbTarget | None] = {}
         for contact in self.scenario.contact_plan.contacts:
-            site = self._names.CONTACT_SITE_OF[contact.name]
+            site = self._site_of[contact.name]
             limb = self.limbs.target(contact, t, self.toe_off_gate(contact, t, com))
             if limb is not None and contact.kind == "rectangle":
                 if in_flight:
@@ -123,7 +124,7 @@ class LimbTargets:
             threshold = self.options.foot_yaw_latch_force or 0.0
             if force is None or force @ limb.rotation[:, 2] < threshold:
                 return limb
-            site_id = self._model.site(self._names.CONTACT_SITE_OF[name]).id
+            site_id = self._model.site(self._site_of[name]).id
             site = self._data.site_xmat[site_id]
             self._foot_yaw[name] = float(np.arctan2(site[3], site[0]))
         return replace(limb, rotation=rotation_from_normal(limb.rotation[:, 2],

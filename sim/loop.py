@@ -162,7 +162,7 @@ class ClosedLoop:
         self.forces = ContactForces(self.model, self.data, names.FOOT_GEOMS + names.HAND_GEOMS)
         #: The IK's limb targets: the planned trajectories, corrected on measures.
         self.limb_targets = LimbTargets(scenario, o, self.limbs, self.model, self.data,
-                                        self.forces, names)
+                                        self.forces, names.CONTACT_SITE_OF)
         self.fell: str | None = None
         self.com = np.zeros(3)
         self.com_true = np.zeros(3)
