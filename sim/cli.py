@@ -233,7 +233,8 @@ def _target_lines(summary: dict[str, Any]) -> list[str]:
 
     lines = [f"worst foot {summary['final_foot_error_m'] * 100:.1f} cm from its final "
              f"placement, torso yaw up to {summary['max_torso_yaw_deg']:.1f} deg; loop targets "
-             f"(no fall, yaw <= 10 deg, CoM <= 5 cm, feet <= 2 cm): "
+             f"(no fall, yaw <= 10 deg, CoM <= 5 cm, feet <= 2 cm"
+             f"{', hand forces positive throughout' if summary.get('hand_force') else ''}): "
              f"{'met' if meets_targets(summary) else 'missed'}"]
     if summary.get("longest_flight_s", 0.0) >= 0.02:
         lines.append(f"longest flight (no foot or hand in contact) "

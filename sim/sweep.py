@@ -56,11 +56,17 @@ NEIGHBOURS: tuple[tuple[str, float], ...] = (
 
 
 def meets_targets(summary: dict[str, Any]) -> bool:
-    """Whether a run's summary meets the closed-loop targets (see the constants above)."""
+    """Whether a run's summary meets the closed-loop targets.
+
+    No fall, the bounds above, and, in a run with hand contacts, every hand's measured
+    normal force positive throughout its planned interval (:func:`hand_in_contact` 1.0).
+    """
+    hands = hand_in_contact(summary)
     return (not summary["fell"]
             and summary["max_torso_yaw_deg"] <= MAX_TORSO_YAW_DEG
             and summary["final_com_error_m"] <= MAX_FINAL_COM_ERROR_M
-            and summary["final_foot_error_m"] <= MAX_FINAL_FOOT_ERROR_M)
+            and summary["final_foot_error_m"] <= MAX_FINAL_FOOT_ERROR_M
+            and (hands == "" or float(hands) >= 1.0))
 
 
 def hand_in_contact(summary: dict[str, Any]) -> float | str:

@@ -154,6 +154,12 @@ def test_meets_targets_checks_each_target() -> None:
     for key, bad in (("fell", True), ("max_torso_yaw_deg", 10.1),
                      ("final_com_error_m", 0.051), ("final_foot_error_m", 0.021)):
         assert not meets_targets({**good, key: bad}), key
+    # With a hand: its measured force must be positive over its whole planned interval.
+    def hand(fraction: float) -> dict[str, Any]:
+        return {"hand_force": {"right_hand": {"fraction_in_contact": fraction}}}
+
+    assert meets_targets({**good, **hand(1.0)})
+    assert not meets_targets({**good, **hand(0.99)})
 
 
 def test_a_table_of_other_columns_is_not_appended_to(tmp_path: Path) -> None:
