@@ -98,6 +98,13 @@ class MpcOptions:
             planner bring it forward.
         hold_lead: The holding horizons (and ``hold_planner``) start this long before
             the scenario's end, in [s] (0: only once less than 2 steps remain).
+        reference_lead: The horizontal part of the reference ``x_r`` (the straight line
+            from ``x(0)`` to ``x(T)``) taken this long ahead, ``x_r(t + lead)`` (at most
+            ``x(T)``), in the guide and in every horizon, in [s] (0: off; the height part
+            is unchanged). The straight line ignores the supports: climbing, the CoM must
+            be over the front foot before the rear one leaves, and a planner that tracks
+            the line closely (a large ``q_tracking``) lags behind it and makes each
+            weight transfer at the last moment, which the robot cannot follow.
     """
 
     horizon_steps: int = 16
@@ -117,6 +124,7 @@ class MpcOptions:
     toe_off_reach: float = 0.0
     hold_sole_size: tuple[float, float] | None = None
     hold_lead: float = 0.0
+    reference_lead: float = 0.0
 
     def __post_init__(self) -> None:
         if self.horizon_steps < 2:
@@ -129,6 +137,8 @@ class MpcOptions:
                              f"> 0, got {self.near_sole_size}")
         if not np.isfinite(self.hold_lead) or self.hold_lead < 0.0:
             raise InputError(f"mpc: hold_lead must be >= 0 s, got {self.hold_lead}")
+        if not np.isfinite(self.reference_lead) or self.reference_lead < 0.0:
+            raise InputError(f"mpc: reference_lead must be >= 0 s, got {self.reference_lead}")
         if self.hold_sole_size is not None and (len(self.hold_sole_size) != 2
                                                 or min(self.hold_sole_size) <= 0.0):
             raise InputError("mpc: hold_sole_size must be [length, width] > 0, got "
@@ -264,8 +274,8 @@ class RecedingHorizonMpc:
 
     def _solve_guide(self, position: FloatArray, velocity: FloatArray) -> None:
         sc = self.scenario
-        horizon = sub_horizon(sc, 0.0, sc.num_steps, position, velocity,
-                              sc.com_final_position, None, self.mass)
+        horizon = self._lead_reference(sub_horizon(sc, 0.0, sc.num_steps, position, velocity,
+                                                   sc.com_final_position, None, self.mass))
         try:
             self.guide = self.planner.solve(horizon)
         except (SolverError, InfeasibleError):
@@ -303,8 +313,20 @@ class RecedingHorizonMpc:
                                   acceleration, self.mass, terminal_velocity_zero=True)
             if self._hold_plan is not None:
                 points = self._hold_plan.sample(horizon.times).points
+                horizon = self._lead_reference(horizon)
                 return replace(horizon, contacts=replace(horizon.contacts, points=points))
-        return self._toe_off(self._relax_near_steps(horizon))
+        return self._toe_off(self._relax_near_steps(self._lead_reference(horizon)))
+
+    def _lead_reference(self, horizon: Horizon) -> Horizon:
+        """``horizon`` with the reference's horizontal part ``reference_lead`` ahead."""
+        lead = self.options.reference_lead
+        if lead <= 0.0:
+            return horizon
+        ref = horizon.com_reference.copy()
+        ahead = self.scenario.com_reference(horizon.times + lead,
+                                            horizon.contacts.support_height)
+        ref[:, :2] = ahead[:, :2]
+        return replace(horizon, com_reference=ref)
 
     def _toe_off(self, horizon: Horizon) -> Horizon:
         """The feet in their toe-off as toe rectangles reaching higher (see the options)."""

@@ -133,7 +133,8 @@ class ClosedLoop:
                        toe_off_min_lead=o.limbs.toe_off_min_lead,
                        toe_off_pivot=o.limbs.toe_off_pivot,
                        toe_off_support=o.toe_off_support, toe_off_reach=o.toe_off_reach,
-                       hold_sole_size=o.hold_sole_size, hold_lead=o.hold_lead),
+                       hold_sole_size=o.hold_sole_size, hold_lead=o.hold_lead,
+                       reference_lead=o.reference_lead),
             hold_planner=hold_planner)
         self.fall = FallDetector(self.model, names.PELVIS_BODY, names.TORSO_BODY,
                                  names.FOOT_GEOMS + names.HAND_GEOMS,

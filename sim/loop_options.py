@@ -142,6 +142,7 @@ class LoopOptions:
         hold_sole_size: See :class:`~mcwalk.controller.mpc.MpcOptions` (``None``: the
             scenario's feet).
         hold_lead: See :class:`~mcwalk.controller.mpc.MpcOptions`, in [s].
+        reference_lead: See :class:`~mcwalk.controller.mpc.MpcOptions`, in [s] (0: off).
         hold_planner_options: Planner options that override the scenario's
             (``[planner.aqp]``, ``[planner.fpp_sca]``) in the holding horizons, from the
             scenario's end (or ``hold_lead`` before it) on (``None``: the same planner
@@ -212,6 +213,7 @@ class LoopOptions:
     hold_planner_options: Mapping[str, Any] | None = None
     hold_sole_size: tuple[float, float] | None = None
     hold_lead: float = 0.0
+    reference_lead: float = 0.0
 
     def __post_init__(self) -> None:
         if self.hold_planner_options is not None and not isinstance(
