@@ -122,6 +122,11 @@ class LimbMotionOptions:
         press_depth: How far into the surface the hand is commanded, in [m].
         standoff: Distance off the surface of the hand's approach point, in [m].
         approach_time: Time to approach before a hand phase and to back off after, [s].
+        retreat_time: If set, the time to back off after a hand phase, in [s], in place
+            of ``approach_time`` (0: no back-off, the hand has no target once its phase
+            ends and the posture task brings the arm back). The back-off point stays
+            where the hand touched while the body walks on: on the stairs ramp the IK
+            turned the trunk by up to 15 deg to keep the hand behind it.
         rise_end: Fraction of a swing at which the foot reaches its peak height.
         xy_start: Fraction of a swing at which the horizontal motion starts.
         xy_end: Fraction of a swing at which the horizontal motion ends.
@@ -143,6 +148,10 @@ class LimbMotionOptions:
             half of its 0.283 m length).
         toe_off_pitch_by_contact: If set, ``toe_off_pitch`` per foot (contact name), in
             [rad]; a foot not listed uses ``toe_off_pitch`` (default: none).
+        toe_off_time_by_contact: If set, ``toe_off_time`` per foot (contact name), in [s]
+            (0: no toe-off for that foot); a foot not listed uses ``toe_off_time``
+            (default: none). The loop gives the same times to the planner's toe-off
+            (``toe_off_support``, ``toe_off_reach``). Only used when ``toe_off_time`` > 0.
         toe_off_min_lead: How far ahead the other foot's placement must be for a toe-off,
             in [m].
         approach_press: If true, a hand's approach ends at the phase's pressing depth
@@ -155,6 +164,7 @@ class LimbMotionOptions:
     press_depth: float = 0.02
     standoff: float = 0.05
     approach_time: float = 0.4
+    retreat_time: float | None = None
     rise_end: float = 0.3
     xy_start: float = 0.1
     xy_end: float = 0.7
@@ -165,6 +175,7 @@ class LimbMotionOptions:
     toe_off_pivot: float = 0.1415
     toe_off_min_lead: float = 0.1
     toe_off_pitch_by_contact: Mapping[str, float] | None = None
+    toe_off_time_by_contact: Mapping[str, float] | None = None
     approach_press: bool = False
 
     def __post_init__(self) -> None:
@@ -177,6 +188,17 @@ class LimbMotionOptions:
                 f"xy_end={self.xy_end}")
         if self.toe_off_time < 0.0:
             raise InputError(f"limb motion: toe_off_time must be >= 0, got {self.toe_off_time}")
+        if self.retreat_time is not None and not self.retreat_time >= 0.0:
+            raise InputError(f"limb motion: retreat_time must be >= 0, got {self.retreat_time}")
+        bad = {k: v for k, v in (self.toe_off_time_by_contact or {}).items() if not v >= 0.0}
+        if bad:
+            raise InputError(f"limb motion: toe_off_time_by_contact must be >= 0, got {bad}")
+
+    def toe_off_duration(self, name: str) -> float:
+        """The toe-off time of the foot ``name``, in [s] (``toe_off_time_by_contact``)."""
+        if self.toe_off_time_by_contact is None:
+            return self.toe_off_time
+        return float(self.toe_off_time_by_contact.get(name, self.toe_off_time))
 
 
 class LimbMotion:
@@ -191,10 +213,11 @@ class LimbMotion:
         self.plan = plan
         self.options = o = options or LimbMotionOptions()
         names = [c.name for c in plan.contacts]
-        unknown = sorted(set(o.toe_off_pitch_by_contact or {}) - set(names))
-        if unknown:
-            raise InputError(f"toe_off_pitch_by_contact: no contact '{unknown[0]}'. "
-                             f"Available contacts: {', '.join(names)}")
+        for key in ("toe_off_pitch_by_contact", "toe_off_time_by_contact"):
+            unknown = sorted(set(getattr(o, key) or {}) - set(names))
+            if unknown:
+                raise InputError(f"{key}: no contact '{unknown[0]}'. "
+                                 f"Available contacts: {', '.join(names)}")
         self._toe_off: frozenset[tuple[str, int]] = (
             toe_off_phases(plan, o.toe_off_min_lead) if o.toe_off_time > 0.0 else frozenset())
         # Each hand phase's hand frame, built once (at the IK's rate it cost a fifth of
@@ -223,7 +246,10 @@ class LimbMotion:
         pitch = o.toe_off_pitch
         if o.toe_off_pitch_by_contact is not None:
             pitch = o.toe_off_pitch_by_contact.get(contact.name, pitch)
-        return pitch * smoothstep((t - phase.end + o.toe_off_time) / o.toe_off_time)
+        duration = o.toe_off_duration(contact.name)
+        if duration <= 0.0:
+            return 0.0
+        return pitch * smoothstep((t - phase.end + duration) / duration)
 
     def _foot(self, contact: Contact, t: float, toe_off_scale: float = 1.0) -> LimbTarget:
         duration = self.plan.duration
@@ -299,8 +325,9 @@ class LimbMotion:
 
     def _hand(self, contact: Contact, t: float) -> LimbTarget | None:
         o = self.options
+        retreat = o.approach_time if o.retreat_time is None else o.retreat_time
         for phase in contact.phases:
-            if phase.start - o.approach_time <= t <= phase.end + o.approach_time:
+            if phase.start - o.approach_time <= t <= phase.end + retreat:
                 n, rotation = phase.unit_normal, self.hand_frame(phase)
                 if phase.start < t < phase.end or (phase.start <= TIME_EPS and t <= phase.end):
                     depth = o.hand_radius - o.press_depth
@@ -310,8 +337,10 @@ class LimbMotion:
                     off = o.hand_radius + o.standoff * (1.0 - s)
                     if o.approach_press:
                         off -= o.press_depth * s
+                elif retreat <= 0.0:  # no back-off: the posture task takes the arm back
+                    continue
                 else:  # backing off
-                    s = smoothstep((t - phase.end) / o.approach_time)
+                    s = smoothstep((t - phase.end) / retreat)
                     off = o.hand_radius + o.standoff * s
                 return LimbTarget(phase.position + off * n, rotation, False)
         return None

@@ -35,6 +35,7 @@ tightening along the horizon does in robust MPC.
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -84,6 +85,8 @@ class MpcOptions:
             (:func:`~mcwalk.controller.limb_motion.toe_off_phases`, with
             ``toe_off_min_lead``), that foot is seen as ``toe_off_support`` and reaches
             ``toe_off_reach`` higher. 0: off.
+        toe_off_time_by_contact: ``toe_off_time`` per foot (contact name), in [s] (0: no
+            toe-off for that foot; ``None``: ``toe_off_time`` for every foot).
         toe_off_min_lead: See :func:`~mcwalk.controller.limb_motion.toe_off_phases`, [m].
         toe_off_pivot: Distance from the sole site to its toe edge, in [m].
         toe_off_support: ``(length, width)`` of the foot's rectangle during its toe-off,
@@ -118,6 +121,7 @@ class MpcOptions:
     near_sole_size: tuple[float, float] | None = None
     free_intermediate_end_velocity: bool = False
     toe_off_time: float = 0.0
+    toe_off_time_by_contact: Mapping[str, float] | None = None
     toe_off_min_lead: float = 0.1
     toe_off_pivot: float = 0.1415
     toe_off_support: tuple[float, float] | None = None
@@ -170,20 +174,27 @@ class MpcUpdate:
 
 def toe_off_horizon(horizon: Horizon, plan: ContactPlan, duration: float,
                     phases: frozenset[tuple[str, int]], pivot: float,
-                    support: tuple[float, float] | None, reach: float) -> Horizon:
+                    support: tuple[float, float] | None, reach: float,
+                    duration_by_contact: Mapping[str, float] | None = None) -> Horizon:
     """``horizon`` with the feet in their toe-off at its instants (see :class:`MpcOptions`).
 
     A foot is in its toe-off over the last ``duration`` of one of ``phases`` (those of
     :func:`~mcwalk.controller.limb_motion.toe_off_phases`): its points become the rectangle
     ``support`` (length, width) whose front edge is the sole's toe edge (``pivot`` ahead of
     its site), and its points reach ``reach`` higher (``Horizon.reach_offsets``), weighted
-    by the toe-off's minimum-jerk progress.
+    by the toe-off's minimum-jerk progress. ``duration_by_contact`` overrides ``duration``
+    per foot (contact name; 0: no toe-off for that foot).
     """
     c = horizon.contacts
+    default = duration
     points = c.points.copy()
     offsets = (np.zeros(points.shape[:2]) if horizon.reach_offsets is None
                else horizon.reach_offsets.copy())
     for name, j in phases:
+        duration = (default if duration_by_contact is None
+                    else float(duration_by_contact.get(name, default)))
+        if duration <= 0.0:
+            continue
         index = plan.names.index(name)
         phase = plan.contacts[index].phases[j]
         cols = np.flatnonzero(c.contact_of_point == index)
@@ -335,7 +346,7 @@ class RecedingHorizonMpc:
             return horizon
         return toe_off_horizon(horizon, self.scenario.contact_plan, o.toe_off_time,
                                self._toe_off_phases, o.toe_off_pivot, o.toe_off_support,
-                               o.toe_off_reach)
+                               o.toe_off_reach, o.toe_off_time_by_contact)
 
     def _relax_near_steps(self, horizon: Horizon) -> Horizon:
         """Steps ``0..near_steps`` with the feet of ``near_sole_size`` (see the module)."""

@@ -19,6 +19,7 @@ import numpy as np
 from mcwalk.controller.contact_plan import Contact, rotation_from_normal
 from mcwalk.controller.limb_motion import LimbMotion, LimbTarget, smoothstep
 from mcwalk.controller.scenario import Scenario
+from mcwalk.errors import InputError
 from mcwalk.sim.contact_forces import ContactForces
 from mcwalk.sim.loop_options import LoopOptions
 
@@ -57,9 +58,16 @@ class LimbTargets:
                  site_of: Mapping[str, str]) -> None:
         self.scenario, self.options, self.limbs = scenario, options, limbs
         self._model, self._data, self._forces, self._site_of = model, data, forces, site_of
+        names = [c.name for c in scenario.contact_plan.contacts]
+        unknown = sorted(set(options.toe_off_com_margin_by_contact or {}) - set(names))
+        if unknown:
+            raise InputError(f"toe_off_com_margin_by_contact: no contact '{unknown[0]}'. "
+                             f"Available contacts: {', '.join(names)}")
         self._foot_yaw: dict[str, float] = {}  # contact name -> latched yaw, in [rad]
         self._swing_yaw_offset: dict[str, float] = {}  # at lift-off: latched - planned
         self._toe_off_gates: dict[str, float] = {}  # contact name -> last gate in contact
+        #: Contact name -> (phase start, time, gate) of the last rate-limited gate.
+        self._toe_off_gate_last: dict[str, tuple[float, float, float]] = {}
         self._hand_cmd: dict[str, np.ndarray] = {}
         #: Contact name -> the hand's force feedback offset, in [m].
         self.press_offset: dict[str, float] = {}
@@ -143,13 +151,22 @@ class LimbTargets:
         margin = self.options.toe_off_com_margin
         if margin is None or contact.kind != "rectangle":
             return 1.0
+        if self.options.toe_off_com_margin_by_contact is not None:
+            margin = float(self.options.toe_off_com_margin_by_contact.get(contact.name,
+                                                                          margin))
         phase = contact.active_phase(min(t, self.scenario.duration), self.scenario.duration)
         if phase is None:
             return self._toe_off_gates.get(contact.name, 1.0)
         axis = phase.rotation[:, 0]
         toe = phase.position + self.limbs.options.toe_off_pivot * axis
         ahead = float((com - toe) @ axis)
-        gate = smoothstep(1.0 + ahead / margin)
+        gate = smoothstep(1.0 + ahead / margin) if margin > 0.0 else float(ahead >= 0.0)
+        rate = self.options.toe_off_gate_rate
+        if rate is not None:
+            last = self._toe_off_gate_last.get(contact.name)
+            if last is not None and last[0] == phase.start and t >= last[1]:
+                gate = min(gate, last[2] + rate * (t - last[1]))
+            self._toe_off_gate_last[contact.name] = (phase.start, t, gate)
         self._toe_off_gates[contact.name] = gate
         return gate
 

@@ -130,6 +130,7 @@ class ClosedLoop:
                        near_sole_size=o.near_sole_size,
                        free_intermediate_end_velocity=o.free_intermediate_end_velocity,
                        toe_off_time=o.limbs.toe_off_time,
+                       toe_off_time_by_contact=o.limbs.toe_off_time_by_contact,
                        toe_off_min_lead=o.limbs.toe_off_min_lead,
                        toe_off_pivot=o.limbs.toe_off_pivot,
                        toe_off_support=o.toe_off_support, toe_off_reach=o.toe_off_reach,
@@ -268,7 +269,16 @@ class ClosedLoop:
         if self.options.stance_max_height is not None:
             target[2] = min(target[2], support + self.options.stance_max_height)
         self.com_target = target
-        return IkTargets(com=target, limbs=limbs, torso_yaw=0.0, leg_posture_cost=leg_posture)
+        return IkTargets(com=target, limbs=limbs, torso_yaw=self._torso_yaw_target(),
+                         leg_posture_cost=leg_posture)
+
+    def _torso_yaw_target(self) -> float:
+        """The IK's torso yaw target, in [rad] (``torso_yaw_feedback``; 0 when off)."""
+        gain = self.options.torso_yaw_feedback
+        if gain == 0.0:
+            return 0.0
+        lag = _base_yaw(self.data.qpos) - _base_yaw(self.ik.configuration.q)
+        return -gain * float(np.arctan2(np.sin(lag), np.cos(lag)))
 
     def _settle_offset(self) -> np.ndarray:
         """The settle time's CoM target offset (see ``settle_com_offset_tau``), in [m]."""
@@ -473,3 +483,9 @@ class ClosedLoop:
             # data updates and solves); the rest of the MPC's time is ours, in Python.
             "mpc_solver_s": m.mpc_solver_s,
         }
+
+
+def _base_yaw(qpos: np.ndarray) -> float:
+    """The yaw of the free joint's quaternion (MuJoCo's ``w, x, y, z`` at ``qpos[3:7]``), [rad]."""
+    w, x, y, z = qpos[3:7]
+    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))

@@ -9,6 +9,7 @@ of :data:`SCENARIO_LOOP_SETTINGS`.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any
@@ -136,6 +137,20 @@ class LoopOptions:
             is gated: the planner (``toe_off_support``, ``toe_off_reach``) sees the toe-off
             over its whole interval; the swing after it starts from the lift commanded at
             the lift-off (the gate keeps its value through the swing).
+        toe_off_com_margin_by_contact: If set, ``toe_off_com_margin`` per foot (contact
+            name), in [m]; a foot not listed uses ``toe_off_com_margin`` (default: none).
+            Only used when ``toe_off_com_margin`` is set.
+        toe_off_gate_rate: If set, that gate rises at most this fast, in [1/s] (it falls at
+            once): with a small margin the CoM passing the toe would lift the heel in a
+            few IK steps, and the kick lifts the robot off its feet (``None``, the default:
+            no limit).
+        torso_yaw_feedback: Gain of the torso's yaw target on the IK's base yaw lag
+            (dimensionless, 0: off, the default): the IK's torso target yaw is
+            ``-torso_yaw_feedback`` times the measured base yaw less the IK's (its base
+            follows the measured one at ``anchor_rate`` only). The robot yaws as a whole,
+            its feet slipping on line contacts, while the IK's model, lagging, sees no yaw
+            to correct; with the feedback the IK turns the torso back on ``TrunkYaw``
+            (and the hip yaws) by the lag.
         toe_off_support: See :class:`~mcwalk.controller.mpc.MpcOptions` (the planner's
             foot during a toe-off; ``None``: unchanged).
         toe_off_reach: See :class:`~mcwalk.controller.mpc.MpcOptions`, in [m].
@@ -208,6 +223,9 @@ class LoopOptions:
     near_sole_size: tuple[float, float] | None = None
     foot_yaw_latch_force: float | None = None
     toe_off_com_margin: float | None = None
+    toe_off_com_margin_by_contact: Mapping[str, float] | None = None
+    toe_off_gate_rate: float | None = None
+    torso_yaw_feedback: float = 0.0
     toe_off_support: tuple[float, float] | None = None
     toe_off_reach: float = 0.0
     hold_planner_options: Mapping[str, Any] | None = None
@@ -220,6 +238,14 @@ class LoopOptions:
                 self.hold_planner_options, Mapping):
             raise InputError("hold_planner_options must be a table of planner options, got "
                              f"{self.hold_planner_options!r}")
+        if self.toe_off_gate_rate is not None and not self.toe_off_gate_rate > 0.0:
+            raise InputError(f"toe_off_gate_rate must be > 0 1/s, got {self.toe_off_gate_rate}")
+        if not (math.isfinite(self.torso_yaw_feedback) and self.torso_yaw_feedback >= 0.0):
+            raise InputError(f"torso_yaw_feedback must be >= 0, got {self.torso_yaw_feedback}")
+        bad = {k: v for k, v in (self.toe_off_com_margin_by_contact or {}).items()
+               if not v >= 0.0}
+        if bad:
+            raise InputError(f"toe_off_com_margin_by_contact must be >= 0 m, got {bad}")
         for name in ("near_sole_size", "toe_off_support", "hold_sole_size"):  # TOML/JSON list
             value = getattr(self, name)
             if value is not None:
