@@ -186,14 +186,13 @@ def toe_off_horizon(horizon: Horizon, plan: ContactPlan, duration: float,
     per foot (contact name; 0: no toe-off for that foot).
     """
     c = horizon.contacts
-    default = duration
     points = c.points.copy()
     offsets = (np.zeros(points.shape[:2]) if horizon.reach_offsets is None
                else horizon.reach_offsets.copy())
     for name, j in phases:
-        duration = (default if duration_by_contact is None
-                    else float(duration_by_contact.get(name, default)))
-        if duration <= 0.0:
+        span = (duration if duration_by_contact is None
+                else float(duration_by_contact.get(name, duration)))
+        if span <= 0.0:
             continue
         index = plan.names.index(name)
         phase = plan.contacts[index].phases[j]
@@ -205,11 +204,11 @@ def toe_off_horizon(horizon: Horizon, plan: ContactPlan, duration: float,
                 0.5 * np.array([length, width, 0.0]))
             toe = centre + local @ phase.rotation.T
         for k, t in enumerate(horizon.times):
-            if not (phase.end - duration < t < phase.end) or not c.active[k, cols].all():
+            if not (phase.end - span < t < phase.end) or not c.active[k, cols].all():
                 continue
             if support is not None and cols.size == 4:
                 points[k, cols] = toe
-            offsets[k, cols] = reach * smoothstep((t - phase.end + duration) / duration)
+            offsets[k, cols] = reach * smoothstep((t - phase.end + span) / span)
     return replace(horizon, contacts=replace(c, points=points), reach_offsets=offsets)
 
 
