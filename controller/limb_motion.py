@@ -10,7 +10,7 @@ off; otherwise the IK's posture task holds the arm.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +30,35 @@ def smoothstep(s: float) -> float:
     """Minimum-jerk profile from 0 to 1 on ``s`` in [0, 1] (clamped outside)."""
     s = min(max(s, 0.0), 1.0)
     return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+def per_contact(table: Mapping[str, float] | None, name: str, default: float) -> float:
+    """A per-contact setting: ``table[name]`` if ``table`` lists ``name``, else ``default``."""
+    return default if table is None else float(table.get(name, default))
+
+
+def refuse_negative(key: str, table: Mapping[str, float] | None) -> None:
+    """Refuse a per-contact table with a negative (or NaN) value.
+
+    Raises:
+        InputError: Naming ``key`` and the bad entries.
+    """
+    bad = {k: v for k, v in (table or {}).items() if not v >= 0.0}
+    if bad:
+        raise InputError(f"{key} must be >= 0, got {bad}")
+
+
+def refuse_unknown_contacts(key: str, table: Mapping[str, float] | None,
+                            names: Sequence[str]) -> None:
+    """Refuse a per-contact table with an entry that names none of the contacts ``names``.
+
+    Raises:
+        InputError: Naming ``key``, the first unknown entry and the available contacts.
+    """
+    unknown = sorted(set(table or {}) - set(names))
+    if unknown:
+        raise InputError(f"{key}: no contact '{unknown[0]}'. "
+                         f"Available contacts: {', '.join(names)}")
 
 
 def hand_rotation(normal: FloatArray) -> FloatArray:
@@ -190,15 +219,7 @@ class LimbMotionOptions:
             raise InputError(f"limb motion: toe_off_time must be >= 0, got {self.toe_off_time}")
         if self.retreat_time is not None and not self.retreat_time >= 0.0:
             raise InputError(f"limb motion: retreat_time must be >= 0, got {self.retreat_time}")
-        bad = {k: v for k, v in (self.toe_off_time_by_contact or {}).items() if not v >= 0.0}
-        if bad:
-            raise InputError(f"limb motion: toe_off_time_by_contact must be >= 0, got {bad}")
-
-    def toe_off_duration(self, name: str) -> float:
-        """The toe-off time of the foot ``name``, in [s] (``toe_off_time_by_contact``)."""
-        if self.toe_off_time_by_contact is None:
-            return self.toe_off_time
-        return float(self.toe_off_time_by_contact.get(name, self.toe_off_time))
+        refuse_negative("limb motion: toe_off_time_by_contact", self.toe_off_time_by_contact)
 
 
 class LimbMotion:
@@ -214,10 +235,7 @@ class LimbMotion:
         self.options = o = options or LimbMotionOptions()
         names = [c.name for c in plan.contacts]
         for key in ("toe_off_pitch_by_contact", "toe_off_time_by_contact"):
-            unknown = sorted(set(getattr(o, key) or {}) - set(names))
-            if unknown:
-                raise InputError(f"{key}: no contact '{unknown[0]}'. "
-                                 f"Available contacts: {', '.join(names)}")
+            refuse_unknown_contacts(key, getattr(o, key), names)
         self._toe_off: frozenset[tuple[str, int]] = (
             toe_off_phases(plan, o.toe_off_min_lead) if o.toe_off_time > 0.0 else frozenset())
         # Each hand phase's hand frame, built once (at the IK's rate it cost a fifth of
@@ -243,10 +261,8 @@ class LimbMotion:
         index = next(i for i, p in enumerate(contact.phases) if p is phase)
         if (contact.name, index) not in self._toe_off:
             return 0.0
-        pitch = o.toe_off_pitch
-        if o.toe_off_pitch_by_contact is not None:
-            pitch = o.toe_off_pitch_by_contact.get(contact.name, pitch)
-        duration = o.toe_off_duration(contact.name)
+        pitch = per_contact(o.toe_off_pitch_by_contact, contact.name, o.toe_off_pitch)
+        duration = per_contact(o.toe_off_time_by_contact, contact.name, o.toe_off_time)
         if duration <= 0.0:
             return 0.0
         return pitch * smoothstep((t - phase.end + duration) / duration)
@@ -337,7 +353,9 @@ class LimbMotion:
                     off = o.hand_radius + o.standoff * (1.0 - s)
                     if o.approach_press:
                         off -= o.press_depth * s
-                elif retreat <= 0.0:  # no back-off: the posture task takes the arm back
+                elif retreat <= 0.0:
+                    # No back-off (only t == phase.end gets here): no target, the
+                    # posture task takes the arm back.
                     continue
                 else:  # backing off
                     s = smoothstep((t - phase.end) / retreat)

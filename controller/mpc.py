@@ -42,7 +42,7 @@ import numpy as np
 
 from mcwalk.controller.contact_plan import ContactPlan, FloatArray
 from mcwalk.controller.horizon import Horizon, sub_horizon
-from mcwalk.controller.limb_motion import smoothstep, toe_off_phases
+from mcwalk.controller.limb_motion import per_contact, smoothstep, toe_off_phases
 from mcwalk.controller.plan import Plan, SolveStats
 from mcwalk.controller.planner import Planner
 from mcwalk.controller.receding import shift_warm_start
@@ -190,8 +190,7 @@ def toe_off_horizon(horizon: Horizon, plan: ContactPlan, duration: float,
     offsets = (np.zeros(points.shape[:2]) if horizon.reach_offsets is None
                else horizon.reach_offsets.copy())
     for name, j in phases:
-        span = (duration if duration_by_contact is None
-                else float(duration_by_contact.get(name, duration)))
+        span = per_contact(duration_by_contact, name, duration)
         if span <= 0.0:
             continue
         index = plan.names.index(name)

@@ -17,9 +17,14 @@ import mujoco
 import numpy as np
 
 from mcwalk.controller.contact_plan import Contact, rotation_from_normal
-from mcwalk.controller.limb_motion import LimbMotion, LimbTarget, smoothstep
+from mcwalk.controller.limb_motion import (
+    LimbMotion,
+    LimbTarget,
+    per_contact,
+    refuse_unknown_contacts,
+    smoothstep,
+)
 from mcwalk.controller.scenario import Scenario
-from mcwalk.errors import InputError
 from mcwalk.sim.contact_forces import ContactForces
 from mcwalk.sim.loop_options import LoopOptions
 
@@ -58,11 +63,9 @@ class LimbTargets:
                  site_of: Mapping[str, str]) -> None:
         self.scenario, self.options, self.limbs = scenario, options, limbs
         self._model, self._data, self._forces, self._site_of = model, data, forces, site_of
-        names = [c.name for c in scenario.contact_plan.contacts]
-        unknown = sorted(set(options.toe_off_com_margin_by_contact or {}) - set(names))
-        if unknown:
-            raise InputError(f"toe_off_com_margin_by_contact: no contact '{unknown[0]}'. "
-                             f"Available contacts: {', '.join(names)}")
+        refuse_unknown_contacts("toe_off_com_margin_by_contact",
+                                options.toe_off_com_margin_by_contact,
+                                [c.name for c in scenario.contact_plan.contacts])
         self._foot_yaw: dict[str, float] = {}  # contact name -> latched yaw, in [rad]
         self._swing_yaw_offset: dict[str, float] = {}  # at lift-off: latched - planned
         self._toe_off_gates: dict[str, float] = {}  # contact name -> last gate in contact
@@ -151,9 +154,7 @@ class LimbTargets:
         margin = self.options.toe_off_com_margin
         if margin is None or contact.kind != "rectangle":
             return 1.0
-        if self.options.toe_off_com_margin_by_contact is not None:
-            margin = float(self.options.toe_off_com_margin_by_contact.get(contact.name,
-                                                                          margin))
+        margin = per_contact(self.options.toe_off_com_margin_by_contact, contact.name, margin)
         phase = contact.active_phase(min(t, self.scenario.duration), self.scenario.duration)
         if phase is None:
             return self._toe_off_gates.get(contact.name, 1.0)

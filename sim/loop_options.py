@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
-from mcwalk.controller.limb_motion import LimbMotionOptions
+from mcwalk.controller.limb_motion import LimbMotionOptions, refuse_negative
 from mcwalk.controller.scenario import Scenario
 from mcwalk.controller.wbik import IkOptions
 from mcwalk.errors import InputError
@@ -242,10 +242,7 @@ class LoopOptions:
             raise InputError(f"toe_off_gate_rate must be > 0 1/s, got {self.toe_off_gate_rate}")
         if not (math.isfinite(self.torso_yaw_feedback) and self.torso_yaw_feedback >= 0.0):
             raise InputError(f"torso_yaw_feedback must be >= 0, got {self.torso_yaw_feedback}")
-        bad = {k: v for k, v in (self.toe_off_com_margin_by_contact or {}).items()
-               if not v >= 0.0}
-        if bad:
-            raise InputError(f"toe_off_com_margin_by_contact must be >= 0 m, got {bad}")
+        refuse_negative("toe_off_com_margin_by_contact", self.toe_off_com_margin_by_contact)
         for name in ("near_sole_size", "toe_off_support", "hold_sole_size"):  # TOML/JSON list
             value = getattr(self, name)
             if value is not None:
