@@ -73,7 +73,13 @@ def main(name: str) -> None:
     options = dict(scenario.planner_options.get("aqp", {}))
     counts = {"rejected": 0, "from the start": 0, "only near the end": 0,
               "balanced with 40 QPs": 0}
-    for horizon, warm, plan in captured[1:]:  # the first solve is the guide's
+    ticks = captured[1:]  # the first solve is the guide's
+    # Each tick ending before the scenario's end, re-solved once with the guide's terminal
+    # velocity: whether that plan is balanced.
+    matched = {i: _guide_velocity(h, w, guide, options).stats.feasible
+               for i, (h, w, _) in enumerate(ticks)
+               if guide is not None and h.times[-1] < scenario.duration - 1e-9}
+    for i, (horizon, warm, plan) in enumerate(ticks):
         if plan.stats.feasible:
             continue
         counts["rejected"] += 1
@@ -84,18 +90,13 @@ def main(name: str) -> None:
         counts["balanced with 40 QPs"] += more.stats.feasible
         line = (f"t = {horizon.times[0]:.1f} s, K = {horizon.num_steps}: worst {worst:.4f} "
                 f"M g at steps {steps}; 40 QPs: {more.stats.feasible}")
-        if guide is not None and horizon.times[-1] < scenario.duration - 1e-9:
-            matched = _guide_velocity(horizon, warm, guide, options)
-            line += f"; terminal velocity of the guide: {matched.stats.feasible}"
+        if i in matched:
+            line += f"; terminal velocity of the guide: {matched[i]}"
         print(line)
     if guide is not None:
-        before = after = 0
-        for horizon, warm, plan in captured[1:]:
-            if horizon.times[-1] < scenario.duration - 1e-9:
-                before += plan.stats.feasible
-                after += _guide_velocity(horizon, warm, guide, options).stats.feasible
+        before = sum(ticks[i][2].stats.feasible for i in matched)
         print(f"ticks ending before the scenario's end, balanced: {before} as run, "
-              f"{after} with the guide's terminal velocity")
+              f"{sum(matched.values())} with the guide's terminal velocity")
     print(", ".join(f"{key}: {value}" for key, value in counts.items()))
 
 
