@@ -12,6 +12,7 @@ hands, and a light posture task resolves the redundancy.
 from __future__ import annotations
 
 import ctypes
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -22,7 +23,7 @@ import numpy as np
 import qpsolvers
 
 from mcwalk.controller.contact_plan import FloatArray
-from mcwalk.controller.limb_motion import LimbTarget
+from mcwalk.controller.limb_motion import LimbTarget, smoothstep
 from mcwalk.errors import InputError, SolverError
 
 
@@ -65,6 +66,13 @@ class IkOptions:
             every step, 0 leaves the IK's base open loop. Full re-anchoring closes a stiff
             loop through the weak hip-yaw servos that chatters; none lets slips and yaw
             drift accumulate; a rate of a few per second removes drift only.
+        hand_cost_ramp_time: If > 0, a hand task's position and orientation costs go from 0
+            to ``hand_position_cost`` / ``hand_orientation_cost`` (minimum jerk) over this
+            long from the step the hand gets a target (its approach's start), in [s];
+            0 (default): the full costs at once. At once, the hand's target 0.4-0.5 m from
+            the arm and the forearm's direction make the IK move its floating base by
+            several centimetres in one step (its CoM 9.5 cm up at the approach's start on
+            the stairs ramp at 10 cm), and the servos' jolt lifts the feet off the ground.
     """
 
     com_cost: float = 10.0
@@ -85,6 +93,11 @@ class IkOptions:
     solver: str = "daqp"
     velocity_limit_scale: float | None = 3.0
     anchor_rate: float = 2.0
+    hand_cost_ramp_time: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.hand_cost_ramp_time) and self.hand_cost_ramp_time >= 0.0):
+            raise InputError(f"hand_cost_ramp_time must be >= 0 s, got {self.hand_cost_ramp_time}")
 
 
 @dataclass
@@ -253,7 +266,8 @@ class WholeBodyIk:
         root = model.body(int(model.jnt_bodyid[0])).name
         self.base_task = mink.FrameTask(root, "body", position_cost=1e3, orientation_cost=1e3,
                                         gain=1.0)
-        self._limb_kind: dict[str, tuple[bool, float, float]] = {}
+        self._limb_kind: dict[str, tuple[bool, float, float, float]] = {}
+        self._hand_time: dict[str, float] = {}  # hand site -> time with a target, in [s]
         self._limb_target: dict[str, tuple[bytes, bytes, mink.SO3]] = {}  # by their bytes
         self._torso_yaw: float | None = None  # the yaw of the torso task's current target
         self.posture_task.set_target(np.array(posture, dtype=float))
@@ -311,25 +325,31 @@ class WholeBodyIk:
         o = self.options
         for name, task in self.limb_tasks.items():
             target = targets.limbs.get(name)
-            if target is None:
-                continue
             is_foot = "sole" in name
+            if target is None:
+                self._hand_time.pop(name, None)
+                continue
+            ramp = 1.0
+            if not is_foot and o.hand_cost_ramp_time > 0.0:
+                elapsed = self._hand_time.get(name, 0.0) + dt
+                self._hand_time[name] = elapsed
+                ramp = smoothstep(elapsed / o.hand_cost_ramp_time)
             swinging = is_foot and not target.in_contact
             foot_cost = (o.swing_foot_position_cost if swinging
                          and o.swing_foot_position_cost is not None else o.foot_position_cost)
             rot_cost = (o.swing_foot_orientation_cost if swinging
                         and o.swing_foot_orientation_cost is not None
                         else o.foot_orientation_cost)
-            kind = (is_foot, foot_cost, rot_cost)
+            kind = (is_foot, foot_cost, rot_cost, ramp)
             if self._limb_kind.get(name) != kind:  # set costs only when they change
                 self._limb_kind[name] = kind
                 if is_foot:
                     task.set_position_cost(foot_cost)
                     task.set_orientation_cost(rot_cost)
                 else:
-                    task.set_position_cost(o.hand_position_cost)
-                    task.set_orientation_cost([0.0, o.hand_orientation_cost,
-                                               o.hand_orientation_cost])
+                    task.set_position_cost(ramp * o.hand_position_cost)
+                    task.set_orientation_cost([0.0, ramp * o.hand_orientation_cost,
+                                               ramp * o.hand_orientation_cost])
             self._set_limb_target(name, task, target)
             tasks.append(task)
         if targets.anchor_full:

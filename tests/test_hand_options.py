@@ -289,3 +289,46 @@ def test_a_limb_target_is_set_again_only_when_it_changes() -> None:
     moved = position + np.array([0.01, 0.0, 0.0])
     step(moved)
     assert len(calls) == 2 and np.allclose(calls[-1], moved)
+
+
+def test_hand_cost_ramp_raises_the_hand_costs_from_zero_and_is_off_by_default() -> None:
+    from mcwalk.controller.limb_motion import LimbTarget, smoothstep
+    from mcwalk.models import constants as names
+
+    site = names.CONTACT_SITE_OF["right_hand"]
+    dt = 0.004
+
+    def costs(options: IkOptions, steps: int) -> list[tuple[float, float]]:
+        ik, _ = _ik(options)
+        data = ik.configuration.data
+        sid = ik.model.site(site).id
+        limb = LimbTarget(data.site_xpos[sid] + np.array([0.0, -0.05, 0.05]),
+                          data.site_xmat[sid].reshape(3, 3).copy(), False)
+        com = data.subtree_com[1].copy()
+        task = ik.limb_tasks[site]
+        out = []
+        for _ in range(steps):
+            ik.step(ik.configuration.q.copy(), IkTargets(com=com, limbs={site: limb}), dt)
+            out.append((float(task.cost[0]), float(task.cost[4])))
+        # the hand loses its target, then gets one again: the ramp starts over
+        ik.step(ik.configuration.q.copy(), IkTargets(com=com, limbs={site: None}), dt)
+        ik.step(ik.configuration.q.copy(), IkTargets(com=com, limbs={site: limb}), dt)
+        out.append((float(task.cost[0]), float(task.cost[4])))
+        return out
+
+    plain = costs(IkOptions(hand_orientation_cost=10.0), 3)
+    assert all(c == pytest.approx((30.0, 10.0)) for c in plain)  # off: full at once
+    ramp_time = 10 * dt
+    ramped = costs(IkOptions(hand_orientation_cost=10.0, hand_cost_ramp_time=ramp_time), 12)
+    for k, (position, orientation) in enumerate(ramped[:12]):
+        s = smoothstep((k + 1) * dt / ramp_time)
+        assert position == pytest.approx(30.0 * s) and orientation == pytest.approx(10.0 * s)
+    assert ramped[9] == pytest.approx((30.0, 10.0)) and ramped[11] == pytest.approx((30.0, 10.0))
+    assert ramped[0][0] < 1.0
+    assert ramped[12][0] == pytest.approx(30.0 * smoothstep(dt / ramp_time))
+
+
+@pytest.mark.parametrize("value", [-0.1, float("nan"), float("inf")])
+def test_a_negative_or_non_finite_hand_cost_ramp_is_refused(value: float) -> None:
+    with pytest.raises(InputError, match="hand_cost_ramp_time"):
+        IkOptions(hand_cost_ramp_time=value)
