@@ -36,15 +36,11 @@ def _check(summary: dict[str, Any]) -> None:
 
 
 NOT_YET = {
-    ("stairs-hand", "aqp"): "with the toe-off it stands on step 1 and puts the right foot "
-                            "on step 2, short (x = 0.38-0.43 m for 0.48, across the nose); "
-                            "every MPC tick from 1.6 s is unbalanced, and the robot falls "
-                            "backwards once the left foot leaves step 1: pelvis low at "
-                            "4.16 s; hand 21 N, in contact 69 % of its interval (see "
-                            "closed_loop/stairs-hand.toml)",
-    ("stairs-hand", "fpp-sca"): "its plan brings the CoM to x = 0.10 m only by the rear "
-                                "foot's lift-off (1.9 s): torso tilt at 2.47 s, in the "
-                                "single support on step 1; no hand force",
+    ("stairs-hand", "fpp-sca"): "the CoM stalls at x = 0.10 m in the first double support "
+                                "and the robot tips back as the right foot leaves: torso "
+                                "tilt at 2.72 s; with the left foot 3 cm further forward "
+                                "on step 1 it stands but misses on the yaw and the hand "
+                                "(see closed_loop/stairs-hand.toml)",
 }
 
 RUNS = [("walk", "aqp"), ("walk", "fpp-sca"), ("walk-hand", "aqp"), ("walk-hand", "fpp-sca"),
@@ -151,12 +147,13 @@ def test_walk_hand_hand_bears_load() -> None:
     assert 10.0 < hand["needed_mean_n"] <= hand["planned_mean_n"] + 1.0
 
 
-@pytest.mark.parametrize("planner", ["aqp", "fpp-sca"])
-def test_walk_hand_hand_force_positive_throughout(planner: str) -> None:
+@pytest.mark.parametrize("name,planner", [("walk-hand", "aqp"), ("walk-hand", "fpp-sca"),
+                                          ("stairs-hand", "aqp")])
+def test_hand_force_positive_throughout(name: str, planner: str) -> None:
     # The hand's target of issue 5: a positive measured normal force at every sample of
-    # its planned interval. Measured (the hand's 3 cm pad, its force regulated to 50 N):
-    # at least 6.7 N (aqp) and 20.8 N (fpp-sca).
-    s = _run("walk-hand", planner)
+    # its planned interval. Measured (the hand's 3 cm pad, its force regulated): at least
+    # 6.7 N (walk-hand, aqp), 20.8 N (walk-hand, fpp-sca) and 13.0 N (stairs-hand, aqp).
+    s = _run(name, planner)
     assert not s["fell"], s["fall_reason"]
     hand = s["hand_force"]["right_hand"]
     assert hand["fraction_in_contact"] == 1.0

@@ -58,6 +58,7 @@ def test_joint_posture_cost_rejects_an_unknown_joint() -> None:
 
 
 def test_walk_hand_sets_the_hand_options_per_planner_and_walk_keeps_the_defaults() -> None:
+    # (stairs-hand sets its own since session 11: the stairs ramp's, per planner.)
     aqp = loop_options_for(load_run_scenario("walk-hand"), "aqp")
     fpp = loop_options_for(load_run_scenario("walk-hand"), "fpp-sca")
     assert aqp.hand_force_target == pytest.approx(50.0)
@@ -68,7 +69,7 @@ def test_walk_hand_sets_the_hand_options_per_planner_and_walk_keeps_the_defaults
         assert options.ik.joint_posture_cost is not None
         assert options.ik.joint_posture_cost["RShoulderYaw"] == pytest.approx(0.2)
         assert options.ik.joint_posture_cost["RHipYaw"] == pytest.approx(5.0)
-    for name in ("walk", "jump", "stairs-hand"):
+    for name in ("walk", "jump"):
         for planner in ("aqp", "fpp-sca"):
             options = loop_options_for(load_run_scenario(name), planner)
             assert options.hand_force_target == 0.0
@@ -79,6 +80,9 @@ def test_walk_hand_sets_the_hand_options_per_planner_and_walk_keeps_the_defaults
     assert fpp.hold_sole_size == pytest.approx((0.283, 0.1045))
     assert (fpp.limbs.xy_end, fpp.limbs.descent_start) == (0.85, 0.8)
     assert (aqp.hand_force_max_offset, aqp.hold_lead, aqp.hold_sole_size) == (0.05, 0.0, None)
+    stairs = {p: loop_options_for(load_run_scenario("stairs-hand"), p) for p in ("aqp", "fpp-sca")}
+    assert [stairs[p].hand_force_target for p in stairs] == [95.0, 60.0]
+    assert [stairs[p].ik.hand_cost_ramp_time for p in stairs] == [0.05, 0.0]
 
 
 def test_force_feedback_moves_the_hand_target_into_the_wall_during_the_phase() -> None:

@@ -97,10 +97,12 @@ def test_toe_off_com_margin_by_contact_sets_one_foots_gate() -> None:
     from dataclasses import replace
 
     from mcwalk.sim.loop import ClosedLoop
+    from mcwalk.sim.loop_options import LoopOptions
 
-    scenario = load_run_scenario("stairs-hand")
-    base = loop_options_for(scenario, "aqp")
-    assert base.toe_off_com_margin_by_contact is None  # off by default
+    assert LoopOptions().toe_off_com_margin_by_contact is None  # off by default
+    scenario = load_run_scenario("stairs-hand")  # its AQP loop sets one (session 11): reset
+    base = replace(loop_options_for(scenario, "aqp"), toe_off_com_margin_by_contact=None,
+                   toe_off_gate_rate=None)
     margin = base.toe_off_com_margin
     assert margin is not None
     loop = ClosedLoop(scenario, "aqp", replace(base, toe_off_com_margin_by_contact={
@@ -123,10 +125,12 @@ def test_toe_off_gate_rate_limits_how_fast_the_heel_lift_is_let_in() -> None:
     from dataclasses import replace
 
     from mcwalk.sim.loop import ClosedLoop
+    from mcwalk.sim.loop_options import LoopOptions
 
-    scenario = load_run_scenario("stairs-hand")
-    base = loop_options_for(scenario, "aqp")
-    assert base.toe_off_gate_rate is None  # off by default
+    assert LoopOptions().toe_off_gate_rate is None  # off by default
+    scenario = load_run_scenario("stairs-hand")  # its AQP loop sets one (session 11): reset
+    base = replace(loop_options_for(scenario, "aqp"), toe_off_gate_rate=None,
+                   toe_off_com_margin_by_contact=None)
     left = scenario.contact_plan.contacts[0]
     ahead = np.array([left.phases[1].position[0] + 0.1415 + 0.01, 0.0, 0.8])  # past the toe
     behind = np.array([0.0, 0.0, 0.8])

@@ -71,14 +71,14 @@ def test_reach_bound_above_the_lowest_foot_applies_across_a_step() -> None:
     lo, hi = h.height_bounds()
     # t_0 (the measured state) is never bounded.
     assert (lo[0], hi[0]) == (-np.inf, np.inf)
-    # Double support, left foot on step 1 (0.15 m), right on the floor: at most 0.69 above
+    # Double support, left foot on step 1 (0.15 m), right on the floor: at most 0.70 above
     # the floor foot, at least 0.50 above the step foot.
     ds = (h.times > 1.2 + 1e-9) & (h.times < 1.9 - 1e-9)
-    np.testing.assert_allclose(hi[ds], 0.69)
+    np.testing.assert_allclose(hi[ds], 0.70)
     np.testing.assert_allclose(lo[ds], 0.65)
-    # Without the new bound the upper bound is 0.70 above the highest foot.
+    # Without the new bound the upper bound is 0.67 above the highest foot.
     lo2, hi2 = replace(h, max_height_above_lowest_support=None).height_bounds()
-    np.testing.assert_allclose(hi2[ds], 0.85)
+    np.testing.assert_allclose(hi2[ds], 0.82)
     np.testing.assert_allclose(lo2, lo)
 
 
@@ -91,10 +91,16 @@ def test_the_new_com_bound_must_be_positive() -> None:
 
 def test_closed_loop_sub_tables() -> None:
     scenario = load_run_scenario("stairs-hand")
-    o = loop_options_for(scenario)
-    assert o.limbs.swing_pitch == pytest.approx(0.4)
-    assert o.ik.swing_foot_position_cost == pytest.approx(10.0)
-    assert o.free_intermediate_end_velocity and o.hand_max_speed == pytest.approx(0.6)
+    o = loop_options_for(scenario)  # the shared tables only
+    assert o.limbs.xy_start == pytest.approx(0.25) and o.limbs.approach_press
+    assert o.ik.swing_foot_orientation_cost == pytest.approx(0.3)
+    assert not o.free_intermediate_end_velocity and o.hand_max_speed == 0.0
+    aqp, fpp = (loop_options_for(scenario, p) for p in ("aqp", "fpp-sca"))
+    assert aqp.limbs.swing_pitch == pytest.approx(0.35)
+    assert aqp.ik.swing_foot_position_cost == pytest.approx(10.0)
+    assert fpp.ik.swing_foot_position_cost == pytest.approx(22.0)
+    assert fpp.free_intermediate_end_velocity and fpp.hand_max_speed == pytest.approx(0.76)
+    assert not aqp.free_intermediate_end_velocity and aqp.hand_max_speed == 0.0
     walk = loop_options_for(load_run_scenario("walk"))  # the walk keeps every default
     defaults = LoopOptions()
     assert (walk.limbs, walk.ik) == (defaults.limbs, defaults.ik)
