@@ -68,9 +68,8 @@ class LimbTargets:
                                 [c.name for c in scenario.contact_plan.contacts])
         self._foot_yaw: dict[str, float] = {}  # contact name -> latched yaw, in [rad]
         self._swing_yaw_offset: dict[str, float] = {}  # at lift-off: latched - planned
-        self._toe_off_gates: dict[str, float] = {}  # contact name -> last gate in contact
-        #: Contact name -> (phase start, time, gate) of the last rate-limited gate.
-        self._toe_off_gate_last: dict[str, tuple[float, float, float]] = {}
+        #: Contact name -> (phase start, time, gate) of its last gate in contact.
+        self._toe_off_gates: dict[str, tuple[float, float, float]] = {}
         self._hand_cmd: dict[str, np.ndarray] = {}
         #: Contact name -> the hand's force feedback offset, in [m].
         self.press_offset: dict[str, float] = {}
@@ -156,19 +155,17 @@ class LimbTargets:
             return 1.0
         margin = per_contact(self.options.toe_off_com_margin_by_contact, contact.name, margin)
         phase = contact.active_phase(min(t, self.scenario.duration), self.scenario.duration)
+        last = self._toe_off_gates.get(contact.name)
         if phase is None:
-            return self._toe_off_gates.get(contact.name, 1.0)
+            return 1.0 if last is None else last[2]
         axis = phase.rotation[:, 0]
         toe = phase.position + self.limbs.options.toe_off_pivot * axis
         ahead = float((com - toe) @ axis)
         gate = smoothstep(1.0 + ahead / margin) if margin > 0.0 else float(ahead >= 0.0)
         rate = self.options.toe_off_gate_rate
-        if rate is not None:
-            last = self._toe_off_gate_last.get(contact.name)
-            if last is not None and last[0] == phase.start and t >= last[1]:
-                gate = min(gate, last[2] + rate * (t - last[1]))
-            self._toe_off_gate_last[contact.name] = (phase.start, t, gate)
-        self._toe_off_gates[contact.name] = gate
+        if rate is not None and last is not None and last[0] == phase.start and t >= last[1]:
+            gate = min(gate, last[2] + rate * (t - last[1]))
+        self._toe_off_gates[contact.name] = (phase.start, t, gate)
         return gate
 
     def _rate_limited(self, site: str, limb: LimbTarget | None) -> LimbTarget | None:

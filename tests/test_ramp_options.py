@@ -18,7 +18,7 @@ from mcwalk.controller.limb_motion import (
 from mcwalk.controller.mpc import toe_off_horizon
 from mcwalk.controller.scenario import load_run_scenario
 from mcwalk.errors import InputError
-from mcwalk.sim.loop_options import loop_options_for
+from mcwalk.sim.loop_options import LoopOptions, loop_options_for
 
 
 def _pitch(motion: LimbMotion, contact: Any, t: float) -> float:
@@ -97,8 +97,6 @@ def test_toe_off_com_margin_by_contact_sets_one_foots_gate() -> None:
     from dataclasses import replace
 
     from mcwalk.sim.loop import ClosedLoop
-    from mcwalk.sim.loop_options import LoopOptions
-
     assert LoopOptions().toe_off_com_margin_by_contact is None  # off by default
     scenario = load_run_scenario("stairs-hand")  # its AQP loop sets one (session 11): reset
     base = replace(loop_options_for(scenario, "aqp"), toe_off_com_margin_by_contact=None,
@@ -125,8 +123,6 @@ def test_toe_off_gate_rate_limits_how_fast_the_heel_lift_is_let_in() -> None:
     from dataclasses import replace
 
     from mcwalk.sim.loop import ClosedLoop
-    from mcwalk.sim.loop_options import LoopOptions
-
     assert LoopOptions().toe_off_gate_rate is None  # off by default
     scenario = load_run_scenario("stairs-hand")  # its AQP loop sets one (session 11): reset
     base = replace(loop_options_for(scenario, "aqp"), toe_off_gate_rate=None,
@@ -201,7 +197,6 @@ def test_the_ramp_options_refuse_bad_values_and_unknown_contacts() -> None:
     from dataclasses import replace
 
     from mcwalk.sim.loop import ClosedLoop
-    from mcwalk.sim.loop_options import LoopOptions
 
     with pytest.raises(InputError, match="toe_off_gate_rate"):
         LoopOptions(toe_off_gate_rate=0.0)
