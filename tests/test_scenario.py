@@ -140,6 +140,8 @@ def test_the_stairs_ramp_diagnostics_keep_stairs_hands_contact_sequence() -> Non
                          ("aqp_12.5cm_miss-foot.toml", 0.125), ("aqp_12.5cm.toml", 0.125),
                          ("fpp-sca_12.5cm.toml", 0.125), ("aqp_15cm.toml", 0.15),
                          ("fpp-sca_15cm_miss-hand.toml", 0.15),
+                         ("fpp-sca_15cm_miss-foot.toml", 0.15),
+                         ("aqp_15cm_strong_miss-yaw.toml", 0.15),
                          ("fpp-sca_15cm_miss-yaw.toml", 0.15)):
         scenario = load_run_scenario(str(ramp / name))
         assert [(c.name, [(p.start, p.end) for p in c.phases])
